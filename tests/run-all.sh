@@ -8,11 +8,14 @@ ROOT=$PWD
 export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
 
 # 1. System packages: libclang for fmi-sys's bindgen (the master's FMI import), SUNDIALS for myokit
-#    (the cell-model references), gcc for the C test FMU.
+#    (the cell-model references), gcc for the C test FMU, Slurm for the study test.
 NEED=""
 ldconfig -p 2>/dev/null | grep -q 'libclang[-.0-9]*\.so' || NEED="$NEED libclang-dev"
 ldconfig -p 2>/dev/null | grep -q 'libsundials_cvodes' || NEED="$NEED libsundials-dev"
 command -v gcc >/dev/null || NEED="$NEED gcc"
+# slurm-wlm + munge: master/tests/study_slurm.rs starts a one-node Slurm cluster for `cosim study --slurm`.
+[ -x /usr/sbin/slurmctld ] || command -v slurmctld >/dev/null || NEED="$NEED slurm-wlm"
+[ -x /usr/sbin/munged ] || command -v munged >/dev/null || NEED="$NEED munge"
 if [ -n "$NEED" ]; then
     SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
     $SUDO apt-get update -qq && $SUDO apt-get install -y -qq --no-install-recommends $NEED >/dev/null

@@ -8,7 +8,7 @@
 //! - [`scene`]: scene files.
 //! - [`coupling`]: the coupling algorithm, against a small trait (unit-tested with mock units).
 //! - [`run`]: `cosim run`. [`report`]: `cosim report`. [`convergence`]: `cosim convergence`.
-//!   [`package`]: `cosim package`.
+//!   [`package`]: `cosim package`. [`study`]: `cosim study` (many runs, summary, Slurm).
 
 pub mod convergence;
 pub mod coupling;
@@ -18,3 +18,4 @@ pub mod package;
 pub mod report;
 pub mod run;
 pub mod scene;
+pub mod study;

@@ -1,6 +1,6 @@
 //! `cosim`: command-line front door of the co-simulation master (DESIGN.md section 5).
 use clap::{Parser, Subcommand};
-use master::{convergence, package, report, run, scene::LoadedScene};
+use master::{convergence, package, report, run, scene::LoadedScene, study};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -55,6 +55,33 @@ enum Cmd {
         /// Coupling tolerances in mL.
         #[arg(long, value_delimiter = ',', default_values_t = vec![1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9])]
         tols: Vec<f64>,
+    },
+    /// Run a study file (a base scene and cases of overrides, docs/study.md): every unfinished
+    /// case as a `cosim run` process, then summary.csv, summary.md and plots in the study folder.
+    Study {
+        file: PathBuf,
+        /// Study folder (default: the study file's `output`, else results/<study name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Cases at once (default: the number of cores; each gets cores / jobs threads). With
+        /// --slurm: at most this many array tasks at once.
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Submit the cases as a Slurm job array (sbatch), wait for it and collect.
+        #[arg(long)]
+        slurm: bool,
+        /// CPUs per Slurm array task (default 1).
+        #[arg(long)]
+        cpus_per_task: Option<usize>,
+        /// Continue a study folder: finished cases are not recomputed.
+        #[arg(long)]
+        resume: bool,
+        /// Run only this case, in the foreground (what each Slurm array task runs).
+        #[arg(long)]
+        case: Option<String>,
+        /// No progress display.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Build every FMU crate of the workspace and zip it into target/fmu/.
     Package {
@@ -191,6 +218,60 @@ fn real_main() -> Result<ExitCode, String> {
             convergence::convergence(&s, &steps, &tols, beats, &out)?;
             println!("wrote {}", out.join("convergence.md").display());
             Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Study {
+            file,
+            out,
+            jobs,
+            slurm,
+            cpus_per_task,
+            resume,
+            case,
+            quiet,
+        } => {
+            package_missing_fmus(&study::base_scene(&file)?)?;
+            let out = match out {
+                Some(o) => o,
+                None => study::study_out(&file)?,
+            };
+            let st = study::Study::load(&file, Some(&out))?;
+            if let Some(name) = case {
+                let host = std::env::var("SLURM_JOB_ID")
+                    .map(|j| format!("slurm job {j}"))
+                    .unwrap_or("local".into());
+                let r = study::run_one(&st, &out, &name, &host)?;
+                println!("case {name}: {r}");
+                return Ok(ExitCode::SUCCESS);
+            }
+            let opts = study::StudyOptions {
+                out: Some(out),
+                jobs,
+                resume,
+                progress: !quiet,
+            };
+            let r = if slurm {
+                let so = study::SlurmOptions {
+                    jobs,
+                    cpus_per_task,
+                    poll_s: 2.0,
+                };
+                study::run_slurm(&st, &opts, &so)?
+            } else {
+                study::run_local(&st, &opts)?
+            };
+            println!(
+                "{}: {} case(s) run, {} already finished, {} failed; summary in {}",
+                file.display(),
+                r.ran.len(),
+                r.skipped.len(),
+                r.failed.len(),
+                r.out.join("summary.md").display()
+            );
+            Ok(if r.failed.is_empty() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(2)
+            })
         }
         Cmd::Package {
             out,

@@ -1,0 +1,345 @@
+//! `cosim study` through local processes (issue 13): the two-case smoke study on the lumped heart
+//! writes the summary's columns with numbers checked against the runs' own time series and a
+//! direct `cosim run` of the base scene; a resumed study recomputes nothing; a case without its
+//! completion marker (killed) is rerun alone; bad study files stop before any run.
+mod study_common;
+use study_common::*;
+
+const SMOKE: &str = "models/studies/smoke-lumped.toml";
+
+/// LA atrial-systole EF and LV EDV of the last beat, straight from a timeseries.csv (the
+/// definition of master/src/report.rs, written out again here): EF_A = (V(t_s) - min V) / V(t_s)
+/// over [t_s, t_s + T/3], t_s the beat start; EDV = max V_LV over the beat.
+fn la_ef_lv_edv(run: &std::path::Path, t0: f64, period: f64) -> (f64, f64) {
+    let t = std::fs::read_to_string(run.join("timeseries.csv")).unwrap();
+    let mut lines = t.lines();
+    let h: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| h.iter().position(|x| *x == n).unwrap();
+    let (it, ila, ilv) = (col("time"), col("heart.V_LA"), col("heart.V_LV"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    let beat: Vec<&Vec<f64>> = rows
+        .iter()
+        .filter(|r| r[it] >= t0 - 1e-9 && r[it] <= t0 + period + 1e-9)
+        .collect();
+    let v0 = beat[0][ila];
+    let vmin = beat
+        .iter()
+        .filter(|r| r[it] <= t0 + period / 3.0 + 1e-9)
+        .map(|r| r[ila])
+        .fold(f64::MAX, f64::min);
+    let edv = beat.iter().map(|r| r[ilv]).fold(f64::MIN, f64::max);
+    (100.0 * (v0 - vmin) / v0, edv)
+}
+
+#[test]
+fn smoke_study_summary_and_resume() {
+    let dir = tmp("smoke");
+    let out = dir.join("study");
+    let o = cosim(&[
+        "study",
+        SMOKE,
+        "--out",
+        out.to_str().unwrap(),
+        "--jobs",
+        "2",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("2 case(s) run, 0 already finished, 0 failed"),
+        "{}",
+        text(&o)
+    );
+
+    let (header, rows) = summary(&out);
+    assert_eq!(header, master::study::COLUMNS);
+    for must in [
+        "case",
+        "LA_SV_mL",
+        "LA_EF_pct",
+        "dEF_pp",
+        "AT_pct",
+        "IT_pct",
+        "LV_EDV_mL",
+        "LV_ESV_mL",
+        "LV_SV_mL",
+        "LV_p_peak_mmHg",
+        "RA_dV_vs_control_mL",
+        "AVPD_mitral_atrial_mm",
+        "beats_to_limit_cycle",
+        "wall_s",
+        "paper_LA_EF_pct",
+    ] {
+        assert!(header.iter().any(|h| h == must), "column {must}");
+    }
+    assert_eq!(rows.len(), 2);
+    let (ctrl, weak) = (&rows[0], &rows[1]);
+    assert_eq!(
+        (ctrl["case"].as_str(), weak["case"].as_str()),
+        ("Control", "weak-LA")
+    );
+    assert!(rows.iter().all(|r| r["status"] == "ok"));
+
+    // Numbers against the time series, recomputed here.
+    for r in &rows {
+        let run = out.join("cases").join(&r["case"]).join("run");
+        let (ef, edv) = la_ef_lv_edv(&run, 0.0, 1.2);
+        assert!(
+            (num(r, "LA_EF_pct") - ef).abs() < 1e-3,
+            "{}: LA EF",
+            r["case"]
+        );
+        assert!(
+            (num(r, "LV_EDV_mL") - edv).abs() < 1e-3,
+            "{}: LV EDV",
+            r["case"]
+        );
+        let sv = num(r, "LV_EDV_mL") - num(r, "LV_ESV_mL");
+        assert!((num(r, "LV_SV_mL") - sv).abs() < 1e-3);
+        assert!(num(r, "beats") == 1.0 && num(r, "wall_s") > 0.0);
+    }
+    // Delta EF against the control, paper's sign: a weaker LA ejects less (positive loss).
+    assert_eq!(num(ctrl, "dEF_pp"), 0.0);
+    let d = num(ctrl, "LA_EF_pct") - num(weak, "LA_EF_pct");
+    assert!(
+        (num(weak, "dEF_pp") - d).abs() < 1e-3 && d > 5.0,
+        "Delta EF {d}"
+    );
+    // The lumped heart has no lesions and no AVPD outputs: those columns stay empty.
+    for k in [
+        "AT_pct",
+        "IT_pct",
+        "AVPD_mitral_atrial_mm",
+        "xdiff_p_LA_max",
+    ] {
+        assert!(rows.iter().all(|r| r[k].is_empty()), "{k} should be empty");
+    }
+    // Paper beside ours: the Control row carries tab:LASystole's Control.
+    assert_eq!(ctrl["paper_case"], "Control");
+    assert_eq!(num(ctrl, "paper_LA_EF_pct"), 31.53);
+    assert!(weak["paper_case"].is_empty());
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("| Control | ok |") && md.contains("/ 31.53"),
+        "{md}"
+    );
+
+    // The Control case is the base scene unchanged: the same numbers as a direct cosim run.
+    let direct = dir.join("direct");
+    let o = cosim(&[
+        "run",
+        "models/scenes/lumped.toml",
+        "--beats",
+        "1",
+        "--out",
+        direct.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let (ef, edv) = la_ef_lv_edv(&direct, 0.0, 1.2);
+    assert!((num(ctrl, "LA_EF_pct") - ef).abs() < 1e-3);
+    assert!((num(ctrl, "LV_EDV_mL") - edv).abs() < 1e-3);
+
+    // Resumed: nothing recomputed, no case file rewritten.
+    let cases = out.join("cases");
+    let before = mtimes(&cases);
+    let o = cosim(&[
+        "study",
+        SMOKE,
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("0 case(s) run, 2 already finished"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(mtimes(&cases), before, "a resumed study rewrote case files");
+    let (_, again) = summary(&out);
+    assert_eq!(again, rows);
+
+    // Without --resume an existing study folder is refused.
+    let o = cosim(&["study", SMOKE, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(
+        !o.status.success() && text(&o).contains("--resume"),
+        "{}",
+        text(&o)
+    );
+
+    // A case without its marker (killed before it finished) is rerun, and only it.
+    std::fs::remove_file(cases.join("weak-LA").join("done.toml")).unwrap();
+    let ctrl_files = mtimes(&cases.join("Control"));
+    let o = cosim(&[
+        "study",
+        SMOKE,
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("1 case(s) run, 1 already finished"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(mtimes(&cases.join("Control")), ctrl_files);
+    assert!(cases.join("weak-LA").join("done.toml").exists());
+}
+
+/// A study file with the given body, the base scene given by absolute path.
+fn study_file(dir: &std::path::Path, name: &str, body: &str) -> std::path::PathBuf {
+    let base = root().join("models/scenes/lumped.toml");
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &p,
+        body.replace("@BASE", &base.to_string_lossy().replace('\\', "/")),
+    )
+    .unwrap();
+    p
+}
+
+#[test]
+fn bad_studies_fail_before_any_run() {
+    let dir = tmp("bad");
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "unknown-scene-key",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nscene = { \"heart.LA.E_akt\" = 0.1 }\n",
+            &[
+                "case[0].scene.heart.LA.E_akt",
+                "no key heart.LA.E_akt",
+                "E_act",
+            ],
+        ),
+        (
+            "unknown-fmu-parameter",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nset = { \"heart.E_akt_LA\" = 0.1 }\n",
+            &[
+                "case[0].set.heart.E_akt_LA",
+                "no variable \"E_akt_LA\"",
+                "E_act_LA",
+            ],
+        ),
+        (
+            "unknown-fmu",
+            "base = \"@BASE\"\n[common]\nset = { \"hart.t_cycle\" = 1.2 }\n[[case]]\nname = \"A\"\n",
+            &[
+                "common.set.hart.t_cycle",
+                "not an FMU",
+                "heart, circulation",
+            ],
+        ),
+        (
+            "wrong-type",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nscene = { \"run.beats\" = \"two\" }\n",
+            &["case[0].scene.run.beats", "an integer", "a string"],
+        ),
+        (
+            "out-of-range",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nset = { \"heart.t_cycle\" = -1.0 }\n",
+            &["case[0].set.heart.t_cycle", "outside the allowed range"],
+        ),
+        (
+            "scene-check",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nscene = { \"run.step\" = 5.0 }\n",
+            &["case[0]", "run.step", "(0, 1]"],
+        ),
+        (
+            "duplicate",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\n[[case]]\nname = \"A\"\n",
+            &["case[1].name", "\"A\" is used by two cases"],
+        ),
+        (
+            "missing-base",
+            "base = \"no-such-scene.toml\"\n[[case]]\nname = \"A\"\n",
+            &[
+                "missing-base.toml",
+                "key `base`",
+                "no-such-scene.toml",
+                "does not exist",
+            ],
+        ),
+        (
+            "unknown-study-key",
+            "base = \"@BASE\"\njobs = 3\n[[case]]\nname = \"A\"\n",
+            &["unknown-study-key.toml", "unknown field `jobs`"],
+        ),
+        (
+            "bad-start-from",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\nstart_from = \"B\"\n[[case]]\nname = \"B\"\n",
+            &["case[0].start_from", "\"B\" is not a case listed before"],
+        ),
+        (
+            "bad-control",
+            "base = \"@BASE\"\n[report]\ncontrol = \"Ctrl\"\n[[case]]\nname = \"A\"\n",
+            &["report.control", "\"Ctrl\" is not a case"],
+        ),
+        (
+            "bad-name",
+            "base = \"@BASE\"\n[[case]]\nname = \"a/b\"\n",
+            &["case[0].name", "letters, digits"],
+        ),
+        (
+            "bad-paper-row",
+            "base = \"@BASE\"\n[[case]]\nname = \"A\"\npaper = \"PVI+XL\"\n",
+            &["case[0].paper", "not a row of tab:LASystole"],
+        ),
+    ];
+    for (name, body, needles) in cases {
+        let f = study_file(&dir, name, body);
+        let out = dir.join(format!("{name}-out"));
+        let o = cosim(&["study", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let t = text(&o);
+        assert_eq!(o.status.code(), Some(1), "{name}: {t}");
+        assert!(
+            t.contains(&format!("{name}.toml")),
+            "{name}: names the file: {t}"
+        );
+        for n in *needles {
+            assert!(t.contains(n), "{name}: {t:?} should contain {n:?}");
+        }
+        assert!(!out.exists(), "{name}: a run started");
+    }
+}
+
+/// A case whose inputs changed since it ran is recomputed on --resume (never a stale result).
+#[test]
+fn changed_case_is_recomputed() {
+    let dir = tmp("changed");
+    let out = dir.join("out");
+    let body = "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 1 }\n[[case]]\nname = \"A\"\n[[case]]\nname = \"B\"\nscene = { \"heart.LA.E_act\" = 0.10 }\n";
+    let f = study_file(&dir, "s", body);
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let a_files = mtimes(&out.join("cases/A"));
+    study_file(&dir, "s", &body.replace("0.10", "0.09"));
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--resume",
+    ]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("case B: its inputs changed") && t.contains("1 case(s) run, 1 already finished"),
+        "{t}"
+    );
+    assert_eq!(mtimes(&out.join("cases/A")), a_files);
+    let scene = std::fs::read_to_string(out.join("cases/B/scene.toml")).unwrap();
+    assert!(scene.contains("E_act = 0.09"), "{scene}");
+}
