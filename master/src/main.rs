@@ -79,6 +79,9 @@ enum Cmd {
         /// Run only this case, in the foreground (what each Slurm array task runs).
         #[arg(long)]
         case: Option<String>,
+        /// Check the study file and list its cases; run nothing.
+        #[arg(long)]
+        check: bool,
         /// No progress display.
         #[arg(long)]
         quiet: bool,
@@ -227,6 +230,7 @@ fn real_main() -> Result<ExitCode, String> {
             cpus_per_task,
             resume,
             case,
+            check,
             quiet,
         } => {
             package_missing_fmus(&study::base_scene(&file)?)?;
@@ -235,6 +239,10 @@ fn real_main() -> Result<ExitCode, String> {
                 None => study::study_out(&file)?,
             };
             let st = study::Study::load(&file, Some(&out))?;
+            if check {
+                print!("{}", st.describe(&out));
+                return Ok(ExitCode::SUCCESS);
+            }
             if let Some(name) = case {
                 let host = std::env::var("SLURM_JOB_ID")
                     .map(|j| format!("slurm job {j}"))

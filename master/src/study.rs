@@ -114,6 +114,8 @@ pub struct CasePlan {
     pub start_from: Option<String>,
     pub scene_text: String,
     pub set: Vec<String>,
+    /// The overrides as `key = value` (scene keys, then `--set` parameters).
+    pub overrides: Vec<String>,
     /// Beats the scene asks for (for the progress display).
     pub beats: f64,
     pub t0: f64,
@@ -483,6 +485,7 @@ impl Study {
         for (i, c) in file.cases.iter().enumerate() {
             let mut t = base_table.clone();
             let mut set = Vec::new();
+            let mut overrides = Vec::new();
             for (label, ov) in [
                 ("common".to_string(), &file.common.scene),
                 (format!("case[{i}]"), &c.scene),
@@ -492,6 +495,7 @@ impl Study {
                 for (k, v) in l {
                     override_key(&mut t, &k, &v)
                         .map_err(|m| err(path, &format!("{label}.scene.{k}"), m))?;
+                    overrides.push(format!("{k} = {v}"));
                 }
             }
             for (label, ov) in [
@@ -505,6 +509,7 @@ impl Study {
                         check_set(&base, &mds, &k, &v)
                             .map_err(|m| err(path, &format!("{label}.set.{k}"), m))?,
                     );
+                    overrides.push(format!("--set {k}={v}"));
                 }
             }
             let case_dir = case_dir(&out, &c.name);
@@ -552,6 +557,7 @@ impl Study {
                 start_from: c.start_from.clone(),
                 scene_text,
                 set,
+                overrides,
                 beats,
                 t0: rs.start_time,
                 cycle,
@@ -564,6 +570,34 @@ impl Study {
             cases,
             control,
         })
+    }
+
+    /// The plan, one line per case (`cosim study --check`).
+    pub fn describe(&self, out: &Path) -> String {
+        let mut s = format!(
+            "{}: {} case(s) on the base scene {}; study folder {}\n",
+            self.path.display(),
+            self.cases.len(),
+            self.base.path.display(),
+            out.display()
+        );
+        for c in &self.cases {
+            let state = match case_state(out, c) {
+                CaseState::Done => "finished",
+                CaseState::Changed => "changed since it ran",
+                CaseState::Pending => "to run",
+            };
+            s += &format!("  {} ({state}, {:.3} beats", c.name, c.beats);
+            if let Some(f) = &c.start_from {
+                s += &format!(", from {f}");
+            }
+            s += "):";
+            if c.overrides.is_empty() {
+                s += " the base scene";
+            }
+            s += &format!(" {}\n", c.overrides.join(", "));
+        }
+        s
     }
 
     pub fn case(&self, name: &str) -> Option<&CasePlan> {

@@ -343,3 +343,127 @@ fn changed_case_is_recomputed() {
     let scene = std::fs::read_to_string(out.join("cases/B/scene.toml")).unwrap();
     assert!(scene.contains("E_act = 0.09"), "{scene}");
 }
+
+/// AT and IT reported by a case's results (`lesions.toml`) enter the summary and the Delta EF
+/// regression; R^2 is checked against Pearson's r^2 computed here from the summary's columns.
+#[test]
+fn regression_uses_reported_lesion_statistics() {
+    let dir = tmp("regression");
+    let out = dir.join("out");
+    let mut body = String::from(
+        "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 1 }\n[report]\ncontrol = \"C\"\n[[case]]\nname = \"C\"\n",
+    );
+    let cases = [
+        ("L1", 0.10, 5.0, 9.0),
+        ("L2", 0.08, 7.0, 16.0),
+        ("L3", 0.06, 11.0, 22.0),
+    ];
+    for (n, e, _, _) in cases {
+        body += &format!("[[case]]\nname = \"{n}\"\nscene = {{ \"heart.LA.E_act\" = {e} }}\n");
+    }
+    let f = study_file(&dir, "reg", &body);
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("on IT: not available"), "{md}");
+    for (n, _, at, it) in cases {
+        std::fs::write(
+            out.join("cases").join(n).join("run/lesions.toml"),
+            format!("AT_pct = {at}\nIT_pct = {it}\n"),
+        )
+        .unwrap();
+    }
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--resume",
+    ]);
+    assert!(
+        o.status.success() && text(&o).contains("0 case(s) run"),
+        "{}",
+        text(&o)
+    );
+    let (_, rows) = summary(&out);
+    let pts: Vec<(f64, f64, f64)> = rows[1..]
+        .iter()
+        .map(|r| (num(r, "AT_pct"), num(r, "IT_pct"), num(r, "dEF_pp")))
+        .collect();
+    assert_eq!(pts[2].0, 11.0);
+    assert!(
+        pts.iter().all(|p| p.2 > 0.0),
+        "weaker LA, positive Delta EF: {pts:?}"
+    );
+    let pearson2 = |x: &[f64], y: &[f64]| {
+        let n = x.len() as f64;
+        let (sx, sy) = (x.iter().sum::<f64>(), y.iter().sum::<f64>());
+        let sxy: f64 = x.iter().zip(y).map(|(a, b)| a * b).sum();
+        let (sxx, syy) = (
+            x.iter().map(|a| a * a).sum::<f64>(),
+            y.iter().map(|b| b * b).sum::<f64>(),
+        );
+        let r = (n * sxy - sx * sy) / ((n * sxx - sx * sx).sqrt() * (n * syy - sy * sy).sqrt());
+        r * r
+    };
+    let y: Vec<f64> = pts.iter().map(|p| p.2).collect();
+    let it: Vec<f64> = pts.iter().map(|p| p.1).collect();
+    let at: Vec<f64> = pts.iter().map(|p| p.0).collect();
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    for (name, x, paper) in [("IT", &it, "0.95"), ("AT", &at, "0.70")] {
+        let want = format!(
+            "R^2 = {:.3} over 3 cases (paper: R^2 = {paper})",
+            pearson2(x, &y)
+        );
+        assert!(
+            md.contains(&want) && md.contains(&format!(" {name}: R^2")),
+            "{want} in {md}"
+        );
+    }
+    assert!(out.join("correlation.png").metadata().unwrap().len() > 1000);
+}
+
+/// The paper's study file checks (or, until the four-chamber scene exists, names the missing base).
+#[test]
+fn ablation_study_file_checks() {
+    let o = cosim(&["study", "models/studies/ablation.toml", "--check"]);
+    let t = text(&o);
+    if root().join("models/scenes/four-chamber.toml").exists() {
+        assert!(o.status.success(), "{t}");
+        assert!(
+            t.contains("25 case(s)") && t.contains("PVI+AL+BL-scar-mu1-alpha1-aniso"),
+            "{t}"
+        );
+    } else {
+        assert_eq!(o.status.code(), Some(1), "{t}");
+        for n in [
+            "ablation.toml",
+            "key `base`",
+            "four-chamber.toml",
+            "does not exist",
+        ] {
+            assert!(t.contains(n), "{t:?} should contain {n:?}");
+        }
+    }
+    let o = cosim(&[
+        "study",
+        SMOKE,
+        "--check",
+        "--out",
+        tmp("check").to_str().unwrap(),
+    ]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(
+        t.contains("2 case(s)")
+            && t.contains("weak-LA (to run, 1.000 beats): run.beats = 1, heart.LA.E_act = 0.06"),
+        "{t}"
+    );
+}
