@@ -3,8 +3,7 @@
 //! takes about 100 ms; eikonal counterpart `sqrt(grad T . V grad T) = 1`,
 //! `V = v_f^2 f0 f0 + v_t^2 (s0 s0 + n0 n0)`, with (v_f, v_t) per atrial bundle).
 //!
-//! This crate does not solve the eikonal equation itself (that is `ep::Eikonal`, kept out of the
-//! library's dependencies so that `ep` may depend on `anatomy` later); it builds the solver's input
+//! The solver is `ep::Eikonal`; this module builds its input
 //! on the atrial sub-mesh - per-tet frames and velocities, ablated tets blocked with zero velocity,
 //! the sinus-node sources at t = 0 - and maps the solution back to the global mesh.
 

@@ -157,10 +157,12 @@ impl Heart {
             t.sort_unstable();
             t
         };
+        // absent or empty (the EP mesh keeps only faces of myocardial tets, so no lid): nothing
         let lid: std::collections::HashSet<[u32; 3]> = match self.mesh.boundary_tag(minus) {
             Ok(t) => self
                 .mesh
-                .boundary_triangles(t)?
+                .boundary_triangles(t)
+                .unwrap_or_default()
                 .into_iter()
                 .map(key)
                 .collect(),

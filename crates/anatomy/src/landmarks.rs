@@ -28,6 +28,20 @@ pub struct Vein {
     pub radius: f64,
 }
 
+/// An atrial appendage (`appendages.LAA`, `appendages.RAA`): the appendage is the part of its
+/// atrium beyond the ostium plane (normal `axis`) within `radius` of the axis.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Appendage {
+    /// Centre of the appendage's opening onto the atrial body, m.
+    pub ostium: V3,
+    /// Unit vector from the ostium towards the tip.
+    pub axis: V3,
+    /// Radius of the cylinder that contains the appendage, m.
+    pub radius: f64,
+    /// Tip of the appendage, m.
+    pub tip: V3,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 pub struct Valves {
     pub mitral: V3,
@@ -50,6 +64,9 @@ pub struct Landmarks {
     pub sinus_node: V3,
     /// Nominal wall thicknesses by region name, m.
     pub wall_thickness: BTreeMap<String, f64>,
+    /// Atrial appendages (LAA, RAA), absent in meshes without them.
+    #[serde(default)]
+    pub appendages: BTreeMap<String, Appendage>,
 }
 
 impl Landmarks {

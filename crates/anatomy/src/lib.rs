@@ -15,6 +15,9 @@
 //! * [`lesions`]: rule-based PVI, MIL, AL, RL, BL and the paper's nine combinations, ablated fraction.
 //! * [`conduction`]: input of an eikonal activation of the atria from the sinus node (solved by
 //!   `ep::Eikonal`), ablated tets blocked.
+//! * [`case_activation`]: whole-heart activation times of a study case (lesions, atrial
+//!   conductivity factor, scar) by the eikonal (`ep::Eikonal`) on the EP mesh, mapped to the
+//!   mechanics mesh: fascicle sites at the AV delay, fast endocardial layer, sinus node.
 //! * [`activation`]: graph (Dijkstra) activation times, a stand-in used to check lesion isolation.
 //! * [`refine`]: the EP mesh, a nested 1:8 refinement of the mechanics mesh with maps to it.
 //! * [`quality`]: element quality, elements through the wall, region and cavity volumes,
@@ -26,6 +29,7 @@
 
 pub mod activation;
 pub mod atrial_fibres;
+pub mod case_activation;
 pub mod conduction;
 pub mod coords;
 pub mod heart;

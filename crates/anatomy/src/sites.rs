@@ -111,8 +111,13 @@ fn circ(a: f64, b: f64) -> f64 {
 /// The root is the node of ventricle v with m >= 1 - delta_m closest to (a, r) in coordinate space;
 /// the site is every node of that ventricle within delta_rad of the root with m >= 1 - delta_m.
 pub fn place_fascicles(sub: &SubMesh, c: &VentricularCoords) -> Vec<Site> {
+    place_fascicles_from(sub, c, &FASCICLES)
+}
+
+/// [`place_fascicles`] for any list of sites (a site with no candidate node is left out).
+pub fn place_fascicles_from(sub: &SubMesh, c: &VentricularCoords, sites: &[Fascicle]) -> Vec<Site> {
     let mut out = Vec::new();
-    for f in FASCICLES {
+    for &f in sites {
         let ok = |i: usize| c.m[i] >= f.m - f.delta_m - 1e-9 && (c.v[i] - f.v).abs() < 0.5;
         let mut best = None;
         let mut bd = f64::INFINITY;

@@ -1,11 +1,13 @@
-//! `heart3d mesh info|fibres|lesions MESH.msh`: the synthetic (or a user's) four-chamber heart mesh
+//! `heart3d mesh info|fibres|lesions|activation MESH.msh`: the synthetic (or a user's) four-chamber heart mesh
 //! as the `anatomy` crate sees it (issue 6): element quality, elements through the walls, region
 //! and cavity volumes; LDRB/atrial fibres and ventricular coordinates (VTU); the five ablation
 //! lesions, the nine cases' ablated fractions next to the paper's tab:LASystole (VTU + CSV), the
 //! atrial activation from the sinus node with the eikonal solver of `ep` (control: LA first
 //! reached, total activation; per case: tissue not reached); PNG views (anterior, posterior) of the
 //! fibres and the lesions; with `--ep-refine N` the lesions also on the EP mesh (the myocardium
-//! refined N times, 1:8). The landmark file `MESH.landmarks.json` must sit next to the mesh.
+//! refined N times, 1:8); `activation`: the whole-heart activation times of the study cases
+//! (`anatomy::case_activation`, issue 11) per mechanics tet, with the paper's activation numbers
+//! beside ours. The landmark file `MESH.landmarks.json` must sit next to the mesh.
 
 use anatomy::Heart;
 use anatomy::ldrb::LdrbAngles;
@@ -25,6 +27,34 @@ pub enum MeshCmd {
     Fibres(OutArgs),
     /// The five lesions and the nine cases (AT, IT vs the paper) -> DIR/<mesh>_lesions.vtu, .png, DIR/lesions.csv.
     Lesions(OutArgs),
+    /// Whole-heart activation times (atria from the sinus node, ventricles from the fascicle sites
+    /// at the AV delay) per case on the EP mesh, per tet of the mechanics mesh -> DIR/<mesh>_activation.vtu,
+    /// DIR/activation.csv; the paper's activation numbers beside ours.
+    Activation(ActivationArgs),
+}
+
+#[derive(Args)]
+pub struct ActivationArgs {
+    pub mesh: PathBuf,
+    /// physical group of the file under another name: PROJECT_NAME=NAME_IN_FILE (repeat)
+    #[arg(long = "tag")]
+    pub tags: Vec<String>,
+    /// output directory
+    #[arg(long, default_value = "results/mesh")]
+    pub out: PathBuf,
+    /// case: Control or lesions joined by '+' (PVI+AL+BL); repeat; `paper` = the ten cases of
+    /// tab:LASystole; `study` = those plus Control, PVI+AL, PVI+RL at conductivity x 0.75 and x 0.5
+    #[arg(long = "case", default_values_t = vec!["study".to_string()])]
+    pub cases: Vec<String>,
+    /// factor on the atrial conductivity for the named cases (0 < k <= 2; velocity x sqrt(k))
+    #[arg(long, default_value_t = 1.0)]
+    pub conductivity: f64,
+    /// EP mesh: the myocardium refined this many times (1:8 each; 0 = the mechanics mesh)
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(0..=3))]
+    pub ep_refine: u32,
+    /// do not write the VTU
+    #[arg(long)]
+    pub no_vtu: bool,
 }
 
 #[derive(Args)]
@@ -92,6 +122,7 @@ pub fn run(cmd: MeshCmd) -> anyhow::Result<()> {
         MeshCmd::Info(a) => info(a),
         MeshCmd::Fibres(a) => fibres(a),
         MeshCmd::Lesions(a) => lesions(a),
+        MeshCmd::Activation(a) => activation(a),
     }
 }
 
@@ -458,5 +489,244 @@ fn ep_lesions(
         path.display(),
         t.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// `heart3d mesh activation`: [`anatomy::case_activation::WholeHeartActivation`] for each case.
+fn activation(a: ActivationArgs) -> anyhow::Result<()> {
+    use anatomy::case_activation::{ActivationCase, ActivationOptions, WholeHeartActivation};
+    let h = load(&a.mesh, &a.tags)?;
+    let t = Instant::now();
+    let w = WholeHeartActivation::new(
+        &h,
+        ActivationOptions {
+            ep_levels: a.ep_refine,
+            ..Default::default()
+        },
+    )?;
+    let t_setup = t.elapsed().as_secs_f64();
+    let mut cases = Vec::new();
+    for c in &a.cases {
+        if c == "paper" {
+            cases.extend(ActivationCase::study_cases());
+        } else if c == "study" {
+            cases.extend(ActivationCase::study_cases());
+            for k in [0.75, 0.5] {
+                for n in ["Control", "PVI+AL", "PVI+RL"] {
+                    cases.push(ActivationCase::parse(n)?.with_conductivity(k)?);
+                }
+            }
+        } else {
+            cases.push(
+                ActivationCase::parse(c)
+                    .with_context(|| "--case")?
+                    .with_conductivity(a.conductivity)
+                    .with_context(|| "--conductivity")?,
+            );
+        }
+    }
+    println!(
+        "EP mesh ({} level(s)): {} nodes, {} tets; set-up (refinement, fields, lesions, sites, ventricular eikonal) {t_setup:.2} s; fast layer {:.1} % of the ventricular tets",
+        a.ep_refine,
+        w.ep.mesh.n_nodes(),
+        w.ep.mesh.n_tets(),
+        100.0 * w.fast_layer.iter().filter(|&&b| b).count() as f64
+            / w.fast_layer.len().max(1) as f64
+    );
+    let laa = if w.laa_is_appendage {
+        "LAA"
+    } else {
+        "LAA stand-in patch"
+    };
+    println!(
+        "| case | AT (%) | paper AT | IT (%) | paper IT | LA first (ms) | LA last (ms) | atria last (ms) | roof mean / last (ms) | {laa} last (ms) | ventricles first / last (ms) | solve (s) |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut csv = String::from(
+        "case,conductivity_factor,AT_percent,IT_percent,paper_AT_percent,paper_IT_percent,LA_first_ms,LA_last_ms,atria_last_ms,roof_mean_ms,roof_last_ms,LAA_last_ms,ventricles_first_ms,ventricles_last_ms\n",
+    );
+    let mut results = Vec::new();
+    let t_all = Instant::now();
+    for c in &cases {
+        let t = Instant::now();
+        let r = w.run(c)?;
+        let dt = t.elapsed().as_secs_f64();
+        let s = &r.summary;
+        let (pat, pit) = match (c.conductivity_factor == 1.0, c.paper_at_it()) {
+            (true, Some((x, y))) => (format!("{x:.2}"), format!("{y:.2}")),
+            _ => ("".into(), "".into()),
+        };
+        let ms = |x: f64| x * 1e3;
+        println!(
+            "| {} | {:.2} | {pat} | {:.2} | {pit} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {:.1} / {:.1} | {dt:.2} |",
+            c.name(),
+            100.0 * s.at,
+            100.0 * s.it,
+            ms(s.la_first),
+            ms(s.la_last),
+            ms(s.atria_last),
+            ms(s.roof_mean),
+            ms(s.roof_last),
+            ms(s.laa_last),
+            ms(s.ventricles_first),
+            ms(s.ventricles_last)
+        );
+        csv += &format!(
+            "{},{},{:.4},{:.4},{pat},{pit},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            c.name().split(' ').next().unwrap_or(""),
+            c.conductivity_factor,
+            100.0 * s.at,
+            100.0 * s.it,
+            ms(s.la_first),
+            ms(s.la_last),
+            ms(s.atria_last),
+            ms(s.roof_mean),
+            ms(s.roof_last),
+            ms(s.laa_last),
+            ms(s.ventricles_first),
+            ms(s.ventricles_last)
+        );
+        results.push(r);
+    }
+    println!(
+        "{} cases in {:.2} s (+ set-up {t_setup:.2} s)",
+        cases.len(),
+        t_all.elapsed().as_secs_f64()
+    );
+    // the paper's numbers beside ours
+    let find = |n: &str, k: f64| {
+        results.iter().find(|r| {
+            r.case.name().split(' ').next() == Some(n)
+                && (r.case.conductivity_factor - k).abs() < 1e-12
+        })
+    };
+    let show =
+        |n: &str, k: f64, f: &dyn Fn(&anatomy::case_activation::ActivationSummary) -> f64| {
+            find(n, k).map_or("(case not run)".to_string(), |r| {
+                format!("{:.1} ms", 1e3 * f(&r.summary))
+            })
+        };
+    println!();
+    println!("| quantity | this model | paper |");
+    println!("| --- | --- | --- |");
+    for (q, n, k, f, p) in [
+        (
+            "LA first activation, control",
+            "Control",
+            1.0,
+            (&|s: &anatomy::case_activation::ActivationSummary| s.la_first)
+                as &dyn Fn(&anatomy::case_activation::ActivationSummary) -> f64,
+            "29 ms",
+        ),
+        (
+            "last atrial activation, control",
+            "Control",
+            1.0,
+            &|s| s.atria_last,
+            "97 ms",
+        ),
+        (
+            "LA roof activation (patch mean), control",
+            "Control",
+            1.0,
+            &|s| s.roof_mean,
+            "about 70 ms",
+        ),
+        (
+            "LA roof activation (patch mean), PVI+AL+RL",
+            "PVI+AL+RL",
+            1.0,
+            &|s| s.roof_mean,
+            "about 100 ms",
+        ),
+        (
+            "LA roof activation (patch mean), PVI+RL",
+            "PVI+RL",
+            1.0,
+            &|s| s.roof_mean,
+            "(delayed by RL)",
+        ),
+        (
+            "last atrial activation, PVI+AL",
+            "PVI+AL",
+            1.0,
+            &|s| s.atria_last,
+            "147 ms",
+        ),
+        (
+            "LAA last activation, control",
+            "Control",
+            1.0,
+            &|s| s.laa_last,
+            "-",
+        ),
+        (
+            "LAA last activation, PVI+AL",
+            "PVI+AL",
+            1.0,
+            &|s| s.laa_last,
+            "(147 ms total with AL)",
+        ),
+        (
+            "LAA last activation, PVI+AL at 50 % conductivity",
+            "PVI+AL",
+            0.5,
+            &|s| s.laa_last,
+            "up to 200 ms",
+        ),
+        (
+            "last atrial activation, control at 50 % conductivity",
+            "Control",
+            0.5,
+            &|s| s.atria_last,
+            "-",
+        ),
+        (
+            "ventricles: first activation",
+            "Control",
+            1.0,
+            &|s| s.ventricles_first,
+            "160 ms (AV delay)",
+        ),
+        (
+            "ventricles: total activation (last - first)",
+            "Control",
+            1.0,
+            &|s| s.ventricles_last - s.ventricles_first,
+            "not stated",
+        ),
+    ] {
+        println!("| {q} | {} | {p} |", show(n, k, f));
+    }
+    std::fs::create_dir_all(&a.out)?;
+    std::fs::write(a.out.join("activation.csv"), csv)?;
+    if !a.no_vtu {
+        let fields: Vec<(String, Vec<f64>)> = results
+            .iter()
+            .map(|r| {
+                let name = format!(
+                    "activation_s_{}",
+                    r.case.name().replace(' ', "").replace(['(', ')'], "")
+                );
+                let v = r
+                    .tet_times
+                    .iter()
+                    .map(|t| if t.is_finite() { *t } else { -1.0 })
+                    .collect();
+                (name, v)
+            })
+            .collect();
+        let mut vtu = Vtu::new(&h.mesh).cell_int("region", &h.mesh.regions);
+        for (n, v) in &fields {
+            vtu = vtu.cell_scalar(n, v);
+        }
+        let path = a.out.join(format!("{}_activation.vtu", stem(&a.mesh)));
+        vtu.write(&path, Encoding::Base64)?;
+        println!(
+            "wrote {} and {}",
+            path.display(),
+            a.out.join("activation.csv").display()
+        );
+    }
     Ok(())
 }
