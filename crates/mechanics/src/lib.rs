@@ -3,6 +3,7 @@
 //!
 //! * [`laws`]: eq:usyk (myocardium, scar, Guccione), eq:NH, FD-tested ([`laws::Hyperelastic`]).
 //! * [`active`]: eq:Sa with tab:ActiveTension, constant prescribed tension.
+//! * [`krylov`]: preconditioned GMRES for the non-symmetric or lagged Newton systems.
 //! * [`surface`]: follower pressure terms, cavity volume with lids and its exact derivative.
 //! * [`problem`]: [`problem::MechanicsProblem`] (`new(mesh, ProblemConfig)`, `solve_static`,
 //!   `newmark_step`, `save_state` / `restore_state`, `cavity_volume`, `dvolume_dpressure`,
@@ -20,6 +21,7 @@
 
 pub mod active;
 pub mod bench;
+pub mod krylov;
 pub mod laws;
 pub mod problem;
 pub mod surface;

@@ -19,6 +19,7 @@
 //! internal-force tangent at the start of the step (so the step's residual has an exact tangent).
 
 use crate::active::{ActiveForm, ActiveParams, Tension, active_stress};
+use crate::krylov::{self, GmresOutcome};
 use crate::laws::{Hyperelastic, Law, Volumetric};
 use crate::surface::{Cavity, V3, area_vector, pos};
 use crate::tensor::{M3, vec9};
@@ -122,6 +123,27 @@ pub struct NewtonOptions {
     /// general LU. Convergence is checked on the true residual, so the answer is the same; the
     /// rate drops from quadratic to linear (factor |K_skew| / |K_sym|-ish per iteration).
     pub symmetrize_tangent: bool,
+    /// Exact Newton steps for non-symmetric tangents without the general LU: factor the
+    /// symmetric part (K + K^T)/2 by LDL^T and use it to precondition GMRES on the true K
+    /// (a few products reach the Newton step; quadratic rate kept). Falls back to the LU when
+    /// GMRES stalls. Takes precedence over `symmetrize_tangent`.
+    pub krylov: bool,
+    /// Lagged factorization: solve the Newton system by GMRES on the current tangent
+    /// preconditioned by the factorization still held (of an earlier iterate, load step or
+    /// time step), and factor anew only when GMRES needs more than this many products. 0: factor
+    /// every iteration. The steps are exact Newton steps either way (to the linear tolerance).
+    pub lagged_krylov_max: usize,
+    /// Backtracking line search on |R| (Armijo, quadratic interpolation; at most `max_halvings`
+    /// trials). When no trial lowers |R| the full step is taken anyway (non-monotone: with a stiff
+    /// volumetric penalty a good step may raise |R| first), unless it inverts an element.
+    pub line_search: bool,
+    /// Load stepping: an increment converged in at most this many iterations doubles the next
+    /// one (no upper bound but the remaining load).
+    pub grow_below: usize,
+    /// Quasi-static solves: an iterate with |R| above this multiple of the first residual ends
+    /// the Newton solve as diverged (PETSc SNES's dtol, default 1e4 there too), so that the load
+    /// stepping cuts the increment at once instead of after `max_iter` iterations.
+    pub divergence_tol: f64,
 }
 
 impl Default for NewtonOptions {
@@ -134,6 +156,11 @@ impl Default for NewtonOptions {
             min_increment: 1.0 / 1024.0,
             reuse_first_factorization: false,
             symmetrize_tangent: false,
+            krylov: true,
+            lagged_krylov_max: 0,
+            line_search: false,
+            grow_below: 8,
+            divergence_tol: 1e4,
         }
     }
 }
@@ -217,6 +244,14 @@ pub struct Report {
     pub factor_s: f64,
     /// first iterations solved with a held factorization (`reuse_first_factorization`)
     pub reused_factorizations: usize,
+    /// numeric factorizations (LDL^T or LU)
+    pub factorizations: usize,
+    /// GMRES products (`krylov`, `lagged_krylov_max`)
+    pub krylov_iterations: usize,
+    /// Newton steps solved by GMRES with a factorization of an earlier tangent
+    pub lagged_solves: usize,
+    /// Newton iterations of solves that failed (not in `iterations`)
+    pub failed_iterations: usize,
 }
 
 /// Nodal data of the averaged nodal pressure formulation: reference nodal volume V_a (a quarter of
@@ -497,6 +532,12 @@ impl MechanicsProblem {
                 return Ok(());
             }
         }
+        self.factor_lu(kv)
+    }
+
+    fn factor_lu(&mut self, kv: &[f64]) -> Result<(), Error> {
+        self.factor_held = false;
+        self.factor_symmetrized = false;
         if self.lu.is_none() {
             self.lu = Some(SparseLu::new(&self.pattern)?);
         }
@@ -504,6 +545,60 @@ impl MechanicsProblem {
         self.lu_active = true;
         self.factor_held = true;
         Ok(())
+    }
+
+    /// GMRES on K x = b (K: values `kv` on the pattern) preconditioned by the held factorization.
+    fn gmres_held(
+        &self,
+        kv: &[f64],
+        b: &[f64],
+        tol: f64,
+        max_iter: usize,
+    ) -> Result<(Vec<f64>, GmresOutcome), Error> {
+        krylov::gmres(
+            b,
+            tol,
+            max_iter,
+            max_iter.min(50),
+            |x, y| self.pattern.mul_vec(kv, x, y),
+            |v| self.solve(v),
+        )
+    }
+
+    /// Newton step du (system layout) with |K du + r| <= tol: GMRES preconditioned by the held
+    /// factorization when lagging is on and it converges fast; else a fresh factorization (exact
+    /// LDL^T, LDL^T of the symmetric part plus GMRES with `krylov`, or the LU).
+    fn newton_direction(
+        &mut self,
+        kv: &[f64],
+        r: &[f64],
+        tol: f64,
+        rep: &mut Report,
+    ) -> Result<Vec<f64>, Error> {
+        let opts = self.cfg.newton;
+        let b: Vec<f64> = r.iter().map(|x| -x).collect();
+        if opts.lagged_krylov_max > 0 && self.factor_held {
+            let (x, o) = self.gmres_held(kv, &b, tol, opts.lagged_krylov_max)?;
+            rep.krylov_iterations += o.iterations;
+            if o.converged {
+                rep.lagged_solves += 1;
+                return Ok(x);
+            }
+        }
+        self.factor(kv, opts.krylov || opts.symmetrize_tangent)?;
+        rep.factorizations += 1;
+        if self.factor_symmetrized && opts.krylov {
+            let (x, o) = self.gmres_held(kv, &b, tol, 100)?;
+            rep.krylov_iterations += o.iterations;
+            if o.converged {
+                return Ok(x);
+            }
+            self.factor_lu(kv)?;
+            rep.factorizations += 1;
+        }
+        let mut x = b;
+        self.solve(&mut x)?;
+        Ok(x)
     }
 
     fn solve(&self, rhs: &mut [f64]) -> Result<(), Error> {
@@ -1048,15 +1143,20 @@ impl MechanicsProblem {
                 }
             }
             let t1 = std::time::Instant::now();
-            self.factor(kv.as_ref().unwrap(), opts.symmetrize_tangent)?;
+            // linear tolerance eta |R| with eta = O(|R|) keeps the quadratic rate (Dembo,
+            // Eisenstat & Steihaug 1982); a tenth of the Newton tolerance is always enough
+            let hmax = history.iter().fold(0.0f64, |a, &b| a.max(b));
+            let eta = (rn / hmax).min(1e-6);
+            let tol_lin = (eta * rn).max(0.1 * (opts.rtol * scale + opts.atol));
+            let du = self.newton_direction(kv.as_ref().unwrap(), &r, tol_lin, rep)?;
             self.factor_current = true;
-            let mut du: Vec<f64> = r.iter().map(|x| -x).collect();
-            self.solve(&mut du)?;
             let du = self.compress(&du);
             rep.factor_s += t1.elapsed().as_secs_f64();
             let mut alpha = 1.0;
             let mut accepted = None;
-            for h in 0..=opts.max_halvings {
+            // the largest admissible trial, taken when no trial satisfies Armijo's condition
+            let mut fallback = None;
+            for _ in 0..=opts.max_halvings {
                 let ut: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + alpha * b).collect();
                 if self.any_inverted(&ut) {
                     rep.halvings += 1;
@@ -1069,13 +1169,25 @@ impl MechanicsProblem {
                 match res {
                     Ok((rt, kt)) => {
                         let rtn = Self::norm(&rt);
-                        // Plain Newton steps (the residual norm is a poor merit function with a
-                        // stiff volumetric term: a good step may raise it by orders of magnitude);
-                        // the step is only halved when it inverts an element or diverges wildly.
-                        let _ = h;
+                        // Without line search: plain Newton steps (the residual norm is a poor
+                        // merit function with a stiff volumetric term: a good step may raise it
+                        // by orders of magnitude); halved only when it inverts an element or
+                        // diverges wildly.
                         if rtn.is_finite() && rtn < 1e8 * history[0].max(opts.atol) {
-                            accepted = Some((ut, rt, kt, rtn));
-                            break;
+                            if !opts.line_search || rtn <= (1.0 - 1e-4 * alpha) * rn {
+                                accepted = Some((ut, rt, kt, rtn));
+                                break;
+                            }
+                            // minimizer of the quadratic through phi(0) = |R|^2 / 2,
+                            // phi'(0) = -|R|^2 (Newton direction) and phi(alpha), in [0.1, 0.5] alpha
+                            let (p0, d0, pa) = (0.5 * rn * rn, -rn * rn, 0.5 * rtn * rtn);
+                            let am = -d0 * alpha * alpha / (2.0 * (pa - p0 - d0 * alpha));
+                            if fallback.is_none() {
+                                fallback = Some((ut, rt, kt, rtn));
+                            }
+                            rep.halvings += 1;
+                            alpha = am.clamp(0.1 * alpha, 0.5 * alpha);
+                            continue;
                         }
                     }
                     Err(Error::Inverted { .. }) | Err(Error::NonFinite) => {}
@@ -1084,8 +1196,14 @@ impl MechanicsProblem {
                 rep.halvings += 1;
                 alpha *= 0.5;
             }
-            let Some((ut, rt, kt, rtn)) = accepted else {
+            let accepted = accepted.or(fallback);
+            let diverged = dynterms.is_none()
+                && accepted
+                    .as_ref()
+                    .is_some_and(|a| a.3 > opts.divergence_tol * history[0]);
+            let Some((ut, rt, kt, rtn)) = accepted.filter(|_| !diverged) else {
                 rep.residuals.extend(history.clone());
+                rep.failed_iterations += it + 1;
                 return Err(Error::NotConverged {
                     iters: it + 1,
                     residual: rn,
@@ -1099,6 +1217,7 @@ impl MechanicsProblem {
             history.push(rn);
         }
         rep.residuals.extend(history.clone());
+        rep.failed_iterations += opts.max_iter;
         Err(Error::NotConverged {
             iters: opts.max_iter,
             residual: rn,
@@ -1124,8 +1243,9 @@ impl MechanicsProblem {
         Self::norm(&f)
     }
 
-    /// Quasi-static solve to `loads`, ramping linearly from the current loads in `n_steps`
-    /// increments; a failed increment (inverted element, no convergence) is halved and retried.
+    /// Quasi-static solve to `loads`, ramping linearly from the current loads, first in increments
+    /// of 1 / `n_steps`; a failed increment (inverted element, no convergence) is halved and
+    /// retried, one converged in at most `NewtonOptions::grow_below` iterations doubles the next.
     pub fn solve_static(&mut self, loads: &Loads, n_steps: usize) -> Result<Report, Error> {
         let mut rep = Report::default();
         let start = self.state.loads.clone();
@@ -1149,8 +1269,7 @@ impl MechanicsProblem {
             }
         };
         let mut s = 0.0;
-        let ds0 = 1.0 / n_steps.max(1) as f64;
-        let mut ds = ds0;
+        let mut ds = 1.0 / n_steps.max(1) as f64;
         while s < 1.0 - 1e-12 {
             let st = (s + ds).min(1.0);
             let saved = self.state.u.clone();
@@ -1161,8 +1280,8 @@ impl MechanicsProblem {
                     s = st;
                     rep.load_steps += 1;
                     self.state.loads = l;
-                    if rep.iterations - its0 <= 8 {
-                        ds = (2.0 * ds).min(ds0);
+                    if rep.iterations - its0 <= self.cfg.newton.grow_below {
+                        ds *= 2.0;
                     }
                 }
                 Err(

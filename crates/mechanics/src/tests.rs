@@ -508,3 +508,131 @@ fn springs_match_confined_column_solution() {
     assert!(lo > 1.01);
     assert!((l_fe - lo).abs() < 1e-8, "FE {l_fe} vs analytic {lo}");
 }
+
+/// The follower-pressure tangent on a surface with free edges (the problem 1 beam's loaded face)
+/// is non-symmetric; its skew part (K - K^T)/2 matches central differences of the residual, so
+/// the Krylov-corrected Newton solves with the true Jacobian.
+#[test]
+fn nonsymmetric_follower_pressure_tangent_matches_finite_differences() {
+    let mesh = land::beam_mesh([4, 2, 2]);
+    let z0 = mesh.boundary_tag("z0").unwrap();
+    let x0 = mesh.boundary_tag("x0").unwrap();
+    let bcs = Bcs {
+        dirichlet: vec![(x0, [true; 3])],
+        pressure_surfaces: vec![vec![z0]],
+        springs: None,
+    };
+    let law = Law::Usyk(Usyk::guccione(2e3, 8.0, 2.0, 4.0, 2e4));
+    let p = MechanicsProblem::new(mesh, cfg(law, Formulation::P1, bcs)).unwrap();
+    let n = p.n_dofs();
+    let u: Vec<f64> = (0..n).map(|i| 5e-5 * ((i as f64) * 0.77).sin()).collect();
+    let loads = Loads {
+        pressures: vec![2e3],
+        activation: Activation::None,
+    };
+    let k = p
+        .pattern()
+        .to_matrix(&p.tangent_raw(&u, &loads).unwrap().1)
+        .to_dense();
+    let h = 1e-9;
+    let mut fd = nalgebra::DMatrix::<f64>::zeros(n, n);
+    for j in 0..n {
+        let mut up = u.clone();
+        up[j] += h;
+        let mut um = u.clone();
+        um[j] -= h;
+        let rp = p.tangent_raw(&up, &loads).unwrap().0;
+        let rm = p.tangent_raw(&um, &loads).unwrap().0;
+        for i in 0..n {
+            fd[(i, j)] = (rp[i] - rm[i]) / (2.0 * h);
+        }
+    }
+    let (mut skew, mut skew_err) = (0.0f64, 0.0f64);
+    for i in 0..n {
+        for j in 0..n {
+            skew = skew.max(0.5 * (k[(i, j)] - k[(j, i)]).abs());
+            let s_fd = 0.5 * (fd[(i, j)] - fd[(j, i)]);
+            skew_err = skew_err.max((0.5 * (k[(i, j)] - k[(j, i)]) - s_fd).abs());
+        }
+    }
+    let mut kmax = 0.0f64;
+    for i in 0..n {
+        for j in 0..n {
+            kmax = kmax.max(k[(i, j)].abs());
+        }
+    }
+    eprintln!("max |K|: {kmax:e}, max |skew K|: {skew:e}, skew vs FD: {skew_err:e}");
+    assert!(skew > 1e-4 * kmax, "the tangent should be non-symmetric");
+    assert!(
+        skew_err < 1e-4 * skew,
+        "skew part vs FD: {skew_err:e} of {skew:e}"
+    );
+}
+
+/// Exact Newton (LDL^T of the symmetric part preconditioning GMRES on the non-symmetric tangent)
+/// on Land problem 1, level 2 (960 tets), full load in one step, against dolfinx 0.11 + PETSc
+/// SNES (newtonls, basic line search, MUMPS) on the same mesh, law, penalty and tolerance
+/// (tests/bench/dolfinx_land.py): the residual history of that independent code is matched
+/// iteration by iteration, the rate is quadratic at the end, and tip_z agrees to 1e-9 mm.
+#[test]
+fn newton_history_matches_dolfinx_on_beam() {
+    let newton = NewtonOptions {
+        max_iter: 60,
+        ..Default::default()
+    };
+    let o = land::problem1_with(2, land::beam_dims(2), Formulation::P1, 1000.0, 1, newton).unwrap();
+    // dolfinx 0.11.0 (dolfinx-solver-real wheel, PETSc 3.25.5), |R| per SNES iteration (N)
+    let peer = [
+        4.105e-06, 8.347e-4, 4.513e-07, 1.155e-05, 2.226e-11, 2.18e-13, 1.099e-15,
+    ];
+    let peer_tip_z = 1.1261899798809956;
+    let h = &o.report.histories[0];
+    eprintln!("ours {h:?}\npeer {peer:?}");
+    assert_eq!(o.report.load_steps, 1);
+    assert_eq!(h.len(), peer.len(), "{h:?}");
+    // down to 1e-9 of the largest residual the iterates agree to 1% (the last ones are round-off)
+    for (a, b) in h.iter().zip(&peer).take(4) {
+        assert!((a / b - 1.0).abs() < 0.01, "{h:?} vs {peer:?}");
+    }
+    assert!((h[4] / peer[4]).log10().abs() < 0.5, "{h:?} vs {peer:?}");
+    let (r3, r4) = (h[3] / 8.347e-4, h[4] / 8.347e-4);
+    assert!(
+        r4.ln() / r3.ln() > 1.8,
+        "rate {} in {h:?}",
+        r4.ln() / r3.ln()
+    );
+    assert!(
+        (o.rows[0].value_mm - peer_tip_z).abs() < 1e-9,
+        "{}",
+        o.rows[0].value_mm
+    );
+    assert!(o.report.krylov_iterations > 0 && o.report.factorizations == 6);
+}
+
+/// Lagged factorizations (GMRES preconditioned by the factorization of an earlier tangent) give
+/// the same Newton iterates with fewer factorizations (Land problem 1, level 4, one load step).
+#[test]
+fn lagged_factorization_keeps_the_newton_iterates() {
+    let run = |lag| {
+        let newton = NewtonOptions {
+            max_iter: 60,
+            lagged_krylov_max: lag,
+            ..Default::default()
+        };
+        land::problem1_with(4, [20, 2, 4], Formulation::P1, 1000.0, 1, newton).unwrap()
+    };
+    let (a, b) = (run(0), run(10));
+    eprintln!(
+        "fresh: {} its {} factorizations {:?}\nlagged: {} its {} factorizations {} products {:?}",
+        a.report.iterations,
+        a.report.factorizations,
+        a.report.histories,
+        b.report.iterations,
+        b.report.factorizations,
+        b.report.krylov_iterations,
+        b.report.histories
+    );
+    assert_eq!(a.report.iterations, b.report.iterations);
+    assert!(b.report.factorizations < a.report.factorizations);
+    assert!((a.rows[0].value_mm - b.rows[0].value_mm).abs() < 1e-9);
+}

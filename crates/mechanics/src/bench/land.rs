@@ -104,19 +104,25 @@ pub fn problem1(
     kappa_factor: f64,
     n_steps: usize,
 ) -> Result<Outcome, crate::Error> {
-    problem1_dims(
+    let newton = NewtonOptions {
+        max_iter: 60,
+        ..Default::default()
+    };
+    problem1_with(
         level,
         beam_dims(level),
         formulation,
         kappa_factor,
         n_steps,
-        true,
+        newton,
     )
 }
 
 /// Problem 1 on a beam of nx x ny x nz hexes (6 tets each; ny even so (10, 0.5, 1) is a node).
 /// With `symmetrize`, Newton factors the symmetric part of the non-symmetric follower-load
-/// tangent by LDL^T (linear convergence, much cheaper than the exact tangent's LU).
+/// tangent by LDL^T and uses it as the tangent (inexact Newton, linear convergence); without, it
+/// factors the exact tangent by the general LU. [`problem1`] uses neither: the symmetric part
+/// preconditions GMRES on the exact tangent (`NewtonOptions::krylov`).
 pub fn problem1_dims(
     level: usize,
     dims: [usize; 3],
@@ -124,6 +130,45 @@ pub fn problem1_dims(
     kappa_factor: f64,
     n_steps: usize,
     symmetrize: bool,
+) -> Result<Outcome, crate::Error> {
+    let newton = NewtonOptions {
+        symmetrize_tangent: symmetrize,
+        krylov: false,
+        max_iter: 60,
+        ..Default::default()
+    };
+    problem1_with(level, dims, formulation, kappa_factor, n_steps, newton)
+}
+
+/// The problem 1 beam [0,10] x [0,1] x [0,1] mm of nx x ny x nz hexes, 6 tets each, fibres along x.
+pub fn beam_mesh(dims: [usize; 3]) -> fem::TetMesh {
+    let mm = 1e-3;
+    let mut mesh = box_mesh(dims, [10.0 * mm, mm, mm], HexSplit::Six);
+    uniform_fibres(&mut mesh, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+    mesh
+}
+
+/// The problems 2-3 ellipsoid with (n_t, n_u, n_v) cells, fibres +90 -> -90 deg at tet centroids.
+pub fn ellipsoid_mesh(dims: (usize, usize, usize)) -> fem::generate::LandEllipsoid {
+    // problem 3's helix angle turns 180 deg across the wall: sample it at every tet's centroid
+    land_ellipsoid_sampled(
+        dims.0,
+        dims.1,
+        dims.2,
+        90.0,
+        -90.0,
+        FibreSampling::TetCentroid,
+    )
+}
+
+/// Problem 1 on a beam of nx x ny x nz hexes with the given Newton options.
+pub fn problem1_with(
+    level: usize,
+    dims: [usize; 3],
+    formulation: Formulation,
+    kappa_factor: f64,
+    n_steps: usize,
+    newton: NewtonOptions,
 ) -> Result<Outcome, crate::Error> {
     if !dims[1].is_multiple_of(2) {
         return Err(crate::Error::Config(format!(
@@ -133,8 +178,7 @@ pub fn problem1_dims(
     }
     let t0 = std::time::Instant::now();
     let mm = 1e-3;
-    let mut mesh = box_mesh(dims, [10.0 * mm, mm, mm], HexSplit::Six);
-    uniform_fibres(&mut mesh, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+    let mesh = beam_mesh(dims);
     let c = 2e3;
     let law = Law::Usyk(Usyk::guccione(c, 8.0, 2.0, 4.0, kappa_factor * c)); // max(C, p) = C
     let x0 = mesh.boundary_tag("x0")?;
@@ -150,8 +194,7 @@ pub fn problem1_dims(
         .map(|i| mesh.nearest_node([i as f64 * 10.0 * mm / dims[0] as f64, 0.5 * mm, mm]))
         .collect();
     let mut cfg = config(law, formulation, bcs);
-    cfg.newton.symmetrize_tangent = symmetrize;
-    cfg.newton.max_iter = 60;
+    cfg.newton = newton;
     let mut p = MechanicsProblem::new(mesh, cfg)?;
     let report = p.solve_static(
         &Loads {
@@ -207,17 +250,30 @@ pub fn ellipsoid_problem(
     kappa_factor: f64,
     n_steps: usize,
 ) -> Result<Outcome, crate::Error> {
+    ellipsoid_problem_with(
+        problem,
+        level,
+        dims,
+        formulation,
+        kappa_factor,
+        n_steps,
+        NewtonOptions::default(),
+    )
+}
+
+/// Problems 2 and 3 with the given Newton options.
+pub fn ellipsoid_problem_with(
+    problem: u8,
+    level: usize,
+    dims: (usize, usize, usize),
+    formulation: Formulation,
+    kappa_factor: f64,
+    n_steps: usize,
+    newton: NewtonOptions,
+) -> Result<Outcome, crate::Error> {
     let t0 = std::time::Instant::now();
     let mm = 1e-3;
-    // problem 3's helix angle turns 180 deg across the wall: sample it at every tet's centroid
-    let e = land_ellipsoid_sampled(
-        dims.0,
-        dims.1,
-        dims.2,
-        90.0,
-        -90.0,
-        FibreSampling::TetCentroid,
-    );
+    let e = ellipsoid_mesh(dims);
     let (law, pressure, act) = match problem {
         2 => (
             Usyk::guccione(10e3, 1.0, 1.0, 1.0, kappa_factor * 10e3), // max(C, p) = 10 kPa
@@ -243,7 +299,9 @@ pub fn ellipsoid_problem(
         springs: None,
     };
     let n_tets = e.mesh.n_tets();
-    let mut p = MechanicsProblem::new(e.mesh, config(Law::Usyk(law), formulation, bcs))?;
+    let mut cfg = config(Law::Usyk(law), formulation, bcs);
+    cfg.newton = newton;
+    let mut p = MechanicsProblem::new(e.mesh, cfg)?;
     let report = p.solve_static(
         &Loads {
             pressures: vec![pressure],
