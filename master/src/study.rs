@@ -763,16 +763,41 @@ fn spawn_case(out: &Path, c: &CasePlan, threads: usize) -> Result<Child, String>
     let d = prepare_case(out, c)?;
     let log = std::fs::File::create(d.join("run.log")).map_err(|e| format!("{e}"))?;
     let log2 = log.try_clone().map_err(|e| format!("{e}"))?;
-    Command::new(cosim_exe()?)
-        .args(run_args(out, c))
+    let mut cmd = Command::new(cosim_exe()?);
+    cmd.args(run_args(out, c))
         .env("RAYON_NUM_THREADS", threads.to_string())
         .env("OMP_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
         .stdout(log)
-        .stderr(log2)
-        .spawn()
+        .stderr(log2);
+    die_with_parent(&mut cmd);
+    cmd.spawn()
         .map_err(|e| format!("starting case {}: {e}", c.name))
 }
+
+/// A case dies with the study that started it (however the study is killed), so that a resumed
+/// study never races an orphaned run writing into the folder it restarts.
+#[cfg(target_os = "linux")]
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: prctl and getppid are async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        let parent = libc::getpid();
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died before prctl took effect.
+            if libc::getppid() != parent {
+                return Err(std::io::Error::other("the study exited"));
+            }
+            Ok(())
+        });
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent(_cmd: &mut Command) {}
 
 /// Write the marker of a finished child (exit 0: ok, 2: stopped with a diagnosis); other exits
 /// leave the case unfinished. Returns the status.
@@ -832,6 +857,52 @@ pub struct StudyOutcome {
     pub failed: Vec<String>,
 }
 
+/// `DIR/study.lock`: one driver per study folder. Holds the driver's pid; a lock whose process is
+/// gone (a killed driver) is taken over. Removed when dropped.
+pub struct StudyLock(PathBuf);
+
+impl StudyLock {
+    pub fn take(out: &Path) -> Result<StudyLock, String> {
+        std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+        let p = out.join("study.lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&p)
+            {
+                Ok(mut f) => {
+                    write!(f, "{}", std::process::id()).map_err(|e| e.to_string())?;
+                    return Ok(StudyLock(p));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let pid: Option<i32> = std::fs::read_to_string(&p)
+                        .ok()
+                        .and_then(|t| t.trim().parse().ok());
+                    // SAFETY: kill with signal 0 only checks that the process exists.
+                    let alive = pid.is_some_and(|pid| unsafe { libc::kill(pid, 0) } == 0);
+                    if alive {
+                        return Err(format!(
+                            "another cosim study (pid {}) is running on {}",
+                            pid.unwrap_or_default(),
+                            out.display()
+                        ));
+                    }
+                    let _ = std::fs::remove_file(&p);
+                }
+                Err(e) => return Err(format!("{}: {e}", p.display())),
+            }
+        }
+        Err(format!("{}: cannot take the lock", p.display()))
+    }
+}
+
+impl Drop for StudyLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
 /// Decide which cases to run; refuse an existing study folder without `--resume`.
 fn plan(study: &Study, out: &Path, resume: bool) -> Result<(Vec<usize>, Vec<String>), String> {
     let marker = out.join("study.toml");
@@ -875,6 +946,7 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
         .out
         .clone()
         .unwrap_or_else(|| study_out(&study.path).unwrap_or_else(|_| "results/study".into()));
+    let _lock = StudyLock::take(&out)?;
     let (todo, skipped) = plan(study, &out, opts.resume)?;
     let n_cores = cores();
     let jobs = opts.jobs.unwrap_or(n_cores).max(1).min(todo.len().max(1));
@@ -972,10 +1044,10 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
             {
                 let b = c.cycle.map(|cl| (t - c.t0) / cl).unwrap_or(0.0);
                 pb.set_position((b * 100.0).round() as u64);
+                let of = c.beats.ceil().max(1.0);
                 pb.set_message(format!(
-                    "beat {:.0}/{:.0}, t = {t:.3} s",
-                    b.floor() + 1.0,
-                    c.beats.ceil()
+                    "beat {:.0}/{of:.0}, t = {t:.3} s",
+                    (b.floor() + 1.0).min(of)
                 ));
             }
             match run.child.try_wait() {
@@ -1126,6 +1198,7 @@ pub fn run_slurm(
         .out
         .clone()
         .unwrap_or_else(|| study_out(&study.path).unwrap_or_else(|_| "results/study".into()));
+    let _lock = StudyLock::take(&out)?;
     let (todo, skipped) = plan(study, &out, opts.resume)?;
     let mut outcome = StudyOutcome {
         out: out.clone(),

@@ -467,3 +467,83 @@ fn ablation_study_file_checks() {
         "{t}"
     );
 }
+
+/// A second driver on a running study is refused; a study killed while a case runs takes the case
+/// down with it (no orphan writes on), leaves no marker, and a resumed study (taking over the
+/// dead driver's lock) reruns that case to the end.
+#[test]
+fn killed_study_leaves_no_marker_and_resumes() {
+    fmus();
+    let dir = tmp("killed");
+    let out = dir.join("out");
+    let f = study_file(
+        &dir,
+        "long",
+        "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 15 }\n[[case]]\nname = \"A\"\n",
+    );
+    let mut driver = std::process::Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args([
+            "study",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let ts = out.join("cases/A/run/timeseries.csv");
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&ts).map_or(true, |m| m.len() < 20_000) {
+        assert!(t0.elapsed().as_secs() < 120, "the case did not start");
+        assert!(
+            driver.try_wait().unwrap().is_none(),
+            "the study ended before it was killed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // One driver per study folder.
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--resume",
+    ]);
+    assert!(
+        !o.status.success() && text(&o).contains("another cosim study (pid"),
+        "{}",
+        text(&o)
+    );
+    driver.kill().unwrap(); // SIGKILL: no handler runs in the study
+    driver.wait().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let len = std::fs::metadata(&ts).unwrap().len();
+    std::thread::sleep(std::time::Duration::from_millis(2000));
+    assert_eq!(
+        std::fs::metadata(&ts).unwrap().len(),
+        len,
+        "the case kept running"
+    );
+    assert!(!out.join("cases/A/done.toml").exists());
+    let o = cosim(&[
+        "study",
+        f.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--resume",
+    ]);
+    assert!(
+        o.status.success() && text(&o).contains("1 case(s) run, 0 already finished"),
+        "{}",
+        text(&o)
+    );
+    let (_, rows) = summary(&out);
+    assert_eq!(
+        (rows[0]["status"].as_str(), num(&rows[0], "beats")),
+        ("ok", 15.0)
+    );
+}
