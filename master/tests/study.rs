@@ -452,6 +452,42 @@ fn ablation_study_file_checks() {
             assert!(t.contains(n), "{t:?} should contain {n:?}");
         }
     }
+    // The file itself: tab:LASystole's ten cases (lesion sets spelled as the case names), nine
+    // of them in the regression, 9 scar-sensitivity and 6 reduced-conductivity runs.
+    let t: toml::Table = toml::from_str(
+        &std::fs::read_to_string(root().join("models/studies/ablation.toml")).unwrap(),
+    )
+    .unwrap();
+    let cases = t["case"].as_array().unwrap();
+    assert_eq!(cases.len(), 25);
+    let lesions = |c: &toml::Value| {
+        c.get("scene")
+            .and_then(|s| s.get("heart.lesions"))
+            .and_then(|v| v.as_str())
+            .unwrap_or("Control")
+            .to_string()
+    };
+    for row in master::study::PAPER_LA_SYSTOLE {
+        let c = cases
+            .iter()
+            .find(|c| c["name"].as_str() == Some(row.0))
+            .unwrap_or_else(|| panic!("case {}", row.0));
+        assert_eq!(lesions(c), row.0);
+    }
+    let reg = t["report"]["regression"].as_array().unwrap();
+    assert_eq!(reg.len(), 9);
+    assert!(!reg.iter().any(|r| r.as_str() == Some("Control")));
+    let xd = t["report"]["xdiff_cases"].as_array().unwrap();
+    assert_eq!(xd.len(), 9);
+    let cond = cases
+        .iter()
+        .filter(|c| {
+            c.get("scene")
+                .and_then(|s| s.get("heart.atria.conductivity_factor"))
+                .is_some()
+        })
+        .count();
+    assert_eq!(cond, 6);
     let o = cosim(&[
         "study",
         SMOKE,
