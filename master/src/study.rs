@@ -1808,6 +1808,15 @@ pub fn write_summary(study: &Study, out: &Path) -> Result<(), String> {
     if plot_la_systole(study, out)? {
         md += "\n## LA volume in atrial systole (fig:LASystole)\n\n![LA volume in atrial systole](la_systole.png)\n";
     }
+    if plot_traces(study, out)? {
+        md += "\n## Chambers (fig:chambers)\n\nLast beat; left heart solid, right heart dashed.\n\n![pressures and volumes](chambers.png)\n";
+    }
+    if plot_avpd(study, out)? {
+        md += "\n## AVPD (fig:AVPD)\n\n![AVPD](avpd.png)\n";
+    }
+    if plot_edpvr(study, out)? {
+        md += "\n## EDPVR (fig:EDPVR)\n\nThe heart's `edpvr*.csv` of every case (inflation of the unloaded state).\n\n![EDPVR](edpvr.png)\n";
+    }
     write_atomic(&out.join("summary.md"), md.as_bytes())
 }
 
@@ -1959,6 +1968,205 @@ fn plot_la_systole(study: &Study, out: &Path) -> Result<bool, String> {
         .draw()
         .map_err(perr)?;
     root.present().map_err(perr)?;
+    Ok(true)
+}
+
+/// Last-beat traces (time in the beat, value) of `col(heart)` for every case that has them.
+fn case_traces(
+    study: &Study,
+    out: &Path,
+    col: &dyn Fn(&str) -> String,
+) -> Vec<(String, Vec<(f64, f64)>)> {
+    let mut v = Vec::new();
+    for c in &study.cases {
+        let Some(d) = CaseData::load(&case_dir(out, &c.name).join("run")) else {
+            continue;
+        };
+        if let Some((t, y)) = d.beat_trace(&col(&d.heart())) {
+            v.push((c.name.clone(), t.into_iter().zip(y).collect()));
+        }
+    }
+    v
+}
+
+type Panel = (String, String, Vec<(String, Vec<(f64, f64)>, bool)>);
+
+/// Panels of (title, y label, [(case, points, dashed)]) side by side, one colour per case.
+fn panels(
+    path: &Path,
+    grid: (usize, usize),
+    xlabel: &str,
+    ps: &[Panel],
+    names: &[String],
+) -> Result<(), String> {
+    let root =
+        BitMapBackend::new(path, (560 * grid.1 as u32, 420 * grid.0 as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(perr)?;
+    let areas = root.split_evenly(grid);
+    for (area, (title, ylabel, series)) in areas.iter().zip(ps) {
+        let (x0, x1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
+        let (y0, y1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
+        let mut ch = ChartBuilder::on(area)
+            .caption(title.as_str(), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(perr)?;
+        ch.configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel.as_str())
+            .draw()
+            .map_err(perr)?;
+        for (case, pts, dashed) in series {
+            let k = names.iter().position(|n| n == case).unwrap_or(0);
+            let col = PALETTE[k % PALETTE.len()];
+            if *dashed {
+                ch.draw_series(DashedLineSeries::new(
+                    pts.iter().copied(),
+                    6,
+                    4,
+                    col.stroke_width(2),
+                ))
+                .map_err(perr)?;
+            } else {
+                let a = ch
+                    .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
+                    .map_err(perr)?;
+                a.label(case.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+            }
+        }
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(perr)?;
+    }
+    root.present().map_err(perr)
+}
+
+fn case_names(study: &Study) -> Vec<String> {
+    study.cases.iter().map(|c| c.name.clone()).collect()
+}
+
+/// fig:chambers: atrial and ventricular pressure and volume over the last beat, every case.
+fn plot_traces(study: &Study, out: &Path) -> Result<bool, String> {
+    let mut ps: Vec<Panel> = Vec::new();
+    for (title, ylabel, l, r, vol) in [
+        ("Atrial pressure", "p (mmHg)", "LA", "RA", false),
+        ("Ventricular pressure", "p (mmHg)", "LV", "RV", false),
+        ("Atrial volume", "V (mL)", "LA", "RA", true),
+        ("Ventricular volume", "V (mL)", "LV", "RV", true),
+    ] {
+        let mut series = Vec::new();
+        for (ch, dashed) in [(l, false), (r, true)] {
+            let col = |h: &str| {
+                if vol {
+                    format!("{h}.V_{ch}")
+                } else {
+                    format!("p_{ch}")
+                }
+            };
+            for (n, pts) in case_traces(study, out, &col) {
+                series.push((n, pts, dashed));
+            }
+        }
+        ps.push((title.into(), ylabel.into(), series));
+    }
+    if ps.iter().all(|p| p.2.is_empty()) {
+        return Ok(false);
+    }
+    panels(
+        &out.join("chambers.png"),
+        (2, 2),
+        "time in the beat (s)",
+        &ps,
+        &case_names(study),
+    )?;
+    Ok(true)
+}
+
+/// fig:AVPD: tricuspid and mitral AVPD over the last beat (when the heart reports them).
+fn plot_avpd(study: &Study, out: &Path) -> Result<bool, String> {
+    let ps: Vec<Panel> = [
+        ("Tricuspid AVPD", "AVPD_Tricuspid"),
+        ("Mitral AVPD", "AVPD_Mitral"),
+    ]
+    .iter()
+    .map(|(title, c)| {
+        let s = case_traces(study, out, &|h| format!("{h}.{c}"))
+            .into_iter()
+            .map(|(n, p)| (n, p, false))
+            .collect();
+        (title.to_string(), "AVPD (mm)".to_string(), s)
+    })
+    .collect();
+    if ps.iter().all(|p| p.2.is_empty()) {
+        return Ok(false);
+    }
+    panels(
+        &out.join("avpd.png"),
+        (1, 2),
+        "time in the beat (s)",
+        &ps,
+        &case_names(study),
+    )?;
+    Ok(true)
+}
+
+/// Files named edpvr*.csv anywhere under a folder.
+fn find_edpvr(dir: &Path, found: &mut Vec<PathBuf>) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            find_edpvr(&p, found);
+        } else if p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.starts_with("edpvr") && n.ends_with(".csv"))
+        {
+            found.push(p);
+        }
+    }
+}
+
+/// fig:EDPVR: pressure against every volume column of every case's edpvr*.csv.
+fn plot_edpvr(study: &Study, out: &Path) -> Result<bool, String> {
+    let mut series = Vec::new();
+    for c in &study.cases {
+        let mut files = Vec::new();
+        find_edpvr(&case_dir(out, &c.name).join("run"), &mut files);
+        files.sort();
+        for f in files {
+            let Ok(t) = Table::read(&f) else { continue };
+            let Some(p) = t.col("p_mmHg") else { continue };
+            for (h, v) in t.header.iter().zip(&t.cols) {
+                if h.starts_with('V') {
+                    series.push((
+                        c.name.clone(),
+                        v.iter().copied().zip(p.iter().copied()).collect(),
+                        false,
+                    ));
+                }
+            }
+        }
+    }
+    if series.is_empty() {
+        return Ok(false);
+    }
+    let ps: Vec<Panel> = vec![("EDPVR".into(), "p (mmHg)".into(), series)];
+    panels(
+        &out.join("edpvr.png"),
+        (1, 1),
+        "V (mL)",
+        &ps,
+        &case_names(study),
+    )?;
     Ok(true)
 }
 

@@ -125,6 +125,21 @@ fn smoke_study_summary_and_resume() {
         md.contains("| Control | ok |") && md.contains("/ 31.53"),
         "{md}"
     );
+    // fig:LASystole and fig:chambers from the traces; no AVPD and no EDPVR in a lumped heart.
+    for (png, there) in [
+        ("la_systole.png", true),
+        ("chambers.png", true),
+        ("avpd.png", false),
+        ("edpvr.png", false),
+        ("correlation.png", false),
+    ] {
+        assert_eq!(out.join(png).exists(), there, "{png}");
+        assert_eq!(
+            md.contains(&format!("({png})")),
+            there,
+            "{png} in summary.md"
+        );
+    }
 
     // The Control case is the base scene unchanged: the same numbers as a direct cosim run.
     let direct = dir.join("direct");
