@@ -7,7 +7,8 @@
 //! * [`surface`]: follower pressure terms, cavity volume with lids and its exact derivative.
 //! * [`problem`]: [`problem::MechanicsProblem`] (`new(mesh, ProblemConfig)`, `solve_static`,
 //!   `newmark_step`, `save_state` / `restore_state`, `cavity_volume`, `dvolume_dpressure`,
-//!   `dvolume_dpressure_reuse`, `set_newton_guess`; `NewtonOptions::reuse_first_factorization`,
+//!   `dvolume_dpressure_reuse`, `set_newton_guess`, `set_extra_term` ([`problem::ExtraTerm`]:
+//!   an extra energy such as a contact term); `NewtonOptions::reuse_first_factorization`,
 //!   `NewtonOptions::symmetrize_tangent`).
 //! * [`bench`]: Land et al. 2015 problems 1-3 (`heart3d bench land`).
 
@@ -28,7 +29,7 @@ pub mod surface;
 pub mod tensor;
 
 pub use problem::{
-    Activation, Bcs, Dynamics, Error, Formulation, Loads, Material, MechanicsProblem,
+    Activation, Bcs, Dynamics, Error, ExtraTerm, Formulation, Loads, Material, MechanicsProblem,
     NewtonOptions, ProblemConfig, Report, State,
 };
 

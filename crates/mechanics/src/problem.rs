@@ -102,6 +102,27 @@ pub struct Bcs {
     pub springs: Option<Springs>,
 }
 
+/// An extra energy term assembled with the elements (e.g. the four-chamber heart's
+/// epicardium-pericardium contact in `crates/heart`): it adds its gradient to the residual and its
+/// Hessian to the tangent at x = x0 + u, and names the node groups it couples so that the
+/// sparsity pattern holds them ([`MechanicsProblem::set_extra_term`]). Like the springs, it is left
+/// out of the Rayleigh stiffness.
+pub trait ExtraTerm: Send + Sync + std::fmt::Debug {
+    /// Node groups whose dofs the term couples (each group fully).
+    fn groups(&self) -> Vec<Vec<u32>>;
+    /// Add dE/du to `r` (`blk` dofs per node, displacement first) and, if given, d2E/du2 to the
+    /// tangent values `kv` on `pattern` (use [`Pattern::node_block`]).
+    fn add(
+        &self,
+        x0: &[[f64; 3]],
+        u: &[f64],
+        r: &mut [f64],
+        kv: Option<&mut [f64]>,
+        pattern: &Pattern,
+        blk: usize,
+    );
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NewtonOptions {
     pub max_iter: usize,
@@ -307,6 +328,7 @@ pub struct MechanicsProblem {
     factor_symmetrized: bool,
     /// starting displacement for the next Newton solve (consumed by it)
     guess: Option<Vec<f64>>,
+    extra: Option<std::sync::Arc<dyn ExtraTerm>>,
 }
 
 type K12 = SMatrix<f64, 12, 12>;
@@ -381,7 +403,8 @@ impl MechanicsProblem {
         } else {
             None
         };
-        let pattern = Pattern::new(n, &mesh.tets, blk);
+        let surface_groups = Self::surface_groups(&mesh, &surfaces);
+        let pattern = Pattern::with_groups(n, &mesh.tets, blk, &surface_groups);
         let ldlt = Ldlt::new(&pattern)?;
         let transpose_slot = {
             let cp = pattern.symbolic.col_ptr();
@@ -429,6 +452,7 @@ impl MechanicsProblem {
             factor_held: false,
             factor_symmetrized: false,
             guess: None,
+            extra: None,
             mesh,
         })
     }
@@ -496,6 +520,59 @@ impl MechanicsProblem {
             }
         }
         x
+    }
+
+    /// Pattern groups beyond the tets: pressure triangles (a lid across an opening is no tet
+    /// face) and every node in no tet (its diagonal, so that a Dirichlet condition can hold it).
+    fn surface_groups(mesh: &TetMesh, surfaces: &[Cavity]) -> Vec<Vec<u32>> {
+        let mut in_tet = vec![false; mesh.n_nodes()];
+        for t in &mesh.tets {
+            for &a in t {
+                in_tet[a as usize] = true;
+            }
+        }
+        surfaces
+            .iter()
+            .flat_map(|c| c.tris.iter().map(|t| t.to_vec()))
+            .chain(
+                (0..mesh.n_nodes() as u32)
+                    .filter(|&a| !in_tet[a as usize])
+                    .map(|a| vec![a]),
+            )
+            .collect()
+    }
+
+    /// Add an [`ExtraTerm`] to the residual and tangent (replacing any previous one): the pattern
+    /// is rebuilt with the term's node groups and every held factorization is dropped.
+    pub fn set_extra_term(&mut self, term: std::sync::Arc<dyn ExtraTerm>) -> Result<(), Error> {
+        let n = self.mesh.n_nodes();
+        let groups = term.groups();
+        if let Some(a) = groups.iter().flatten().find(|&&a| a as usize >= n) {
+            return Err(Error::Config(format!(
+                "extra term: node {a} out of range ({n} nodes)"
+            )));
+        }
+        let mut groups = groups;
+        groups.extend(Self::surface_groups(&self.mesh, &self.surfaces));
+        self.pattern = Pattern::with_groups(n, &self.mesh.tets, self.blk, &groups);
+        self.ldlt = Ldlt::new(&self.pattern)?;
+        self.lu = None;
+        let cp = self.pattern.symbolic.col_ptr();
+        let ri = self.pattern.symbolic.row_idx();
+        let mut t = vec![0usize; ri.len()];
+        for j in 0..self.pattern.n_dofs {
+            for k in cp[j]..cp[j + 1] {
+                t[k] = self.pattern.find(j, ri[k]).expect("symmetric pattern");
+            }
+        }
+        self.transpose_slot = t;
+        self.mass = None;
+        self.last_tangent = None;
+        self.factor_current = false;
+        self.factor_held = false;
+        self.factor_symmetrized = false;
+        self.extra = Some(term);
+        Ok(())
     }
 
     /// Dofs per node of the linear system (3, or 4 with the ANP pressure unknown).
@@ -945,6 +1022,16 @@ impl MechanicsProblem {
         if let Some(sp) = &self.cfg.bcs.springs {
             self.add_springs(sp, u, &mut r, kv.as_deref_mut());
         }
+        if let Some(x) = &self.extra {
+            x.add(
+                &self.mesh.nodes,
+                u,
+                &mut r,
+                kv.as_deref_mut(),
+                &self.pattern,
+                blk,
+            );
+        }
         if r.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite);
         }
@@ -1349,15 +1436,17 @@ impl MechanicsProblem {
         let (b, g) = (dy.beta, dy.gamma);
         let nd = self.n_dofs();
         let s0 = self.state.clone();
-        // Rayleigh stiffness: internal-force tangent at u^n (no pressure or springs)
+        // Rayleigh stiffness: internal-force tangent at u^n (no pressure, springs or extra term)
         let k0 = if dy.alpha2 != 0.0 {
             let l0 = Loads {
                 pressures: vec![0.0; self.surfaces.len()],
                 activation: s0.loads.activation.clone(),
             };
             let springs = self.cfg.bcs.springs.take();
+            let extra = self.extra.take();
             let res = self.assemble_static(&s0.u, &l0, true);
             self.cfg.bcs.springs = springs;
+            self.extra = extra;
             let mut k0 = res?.1.unwrap();
             if self.blk == 4 {
                 // ANP: Rayleigh stiffness = element (isochoric) stiffness only, so that the step
