@@ -29,6 +29,8 @@ def run(cmd, env=None):
     out = p.stdout.read().decode()
     err = p.stderr.read().decode()
     line = [x for x in out.splitlines() if x.startswith("{")]
+    if not line and "land_peer" in cmd[0]:
+        line = ['{"code": "ours", "error": "failed"}']
     if not line:
         sys.exit(f"{cmd[0]} failed (status {status}):\n{out}\n{err[-2000:]}")
     res = json.loads(line[-1])
@@ -69,6 +71,10 @@ def main():
           "CPU per it | process wall | process CPU | peak RSS | quantity (mm) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for prob, level, r in rows:
+        if "error" in r:
+            print(f"| {prob} | {level} | - | {r['code']} | {r['error']} | | | | | {r['process_wall_s']:.2f} s "
+                  f"| {r['cpu_s']:.2f} s | {r['max_rss_mb']:.0f} MB | - |")
+            continue
         its = r["iterations"] + r["failed_iterations"]
         qs = " / ".join(f"{r[k]:.4f}" for k in q[prob])
         print(

@@ -1,7 +1,7 @@
 //! Cost of one Newton iteration on the coarse four-chamber mesh (models/meshes/heart_coarse.msh):
 //! `heart_iteration [MSH] [LAG]`. Every region gets the myocardium law (Usyk, tab:PassiveMech;
 //! identity fibre frames: a timing case, not a physiological one), the `dirichlet` surface is
-//! clamped and the four endocardial surfaces carry 1 kPa (LV), 0.5 kPa (RV), 0.3 kPa (atria) in
+//! clamped and the myocardial parts of the four endocardial surfaces carry 1 kPa (LV), 0.5 kPa (RV), 0.3 kPa (atria) in
 //! one load step. Prints the Newton totals and the per-iteration assembly and factor + solve
 //! times (RAYON_NUM_THREADS / faer's global parallelism pick the threads).
 use mechanics::active::ActiveForm;
@@ -9,6 +9,22 @@ use mechanics::laws::{Law, Usyk};
 use mechanics::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
+
+/// CPU time (user + sys, s) of this process so far (Linux /proc/self/stat, USER_HZ = 100).
+fn cpu_s() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let f: Vec<f64> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    if f.len() < 13 {
+        return 0.0;
+    }
+    (f[11] + f[12]) / 100.0
+}
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -20,6 +36,47 @@ fn main() {
     let t = Instant::now();
     let mut mesh = fem::gmsh::read_msh(&path).expect("mesh");
     mesh.fibres = None;
+    // the lids of the cavity surfaces close the valve and vein openings and are not tet faces:
+    // load only the myocardial part of each endocardium
+    for c in ["LV", "RV", "LA", "RA"] {
+        let (endo, lid) = (
+            mesh.boundary_tag(&format!("{c}_endo")).expect("endo tag"),
+            mesh.boundary_tag(&format!("{c}_lid")).expect("lid tag"),
+        );
+        let key = |t: &[u32; 3]| {
+            let mut k = *t;
+            k.sort_unstable();
+            k
+        };
+        let lids: std::collections::BTreeSet<[u32; 3]> = mesh
+            .boundary
+            .iter()
+            .filter(|(_, g)| *g == lid)
+            .map(|(t, _)| key(t))
+            .collect();
+        mesh.boundary
+            .retain(|(t, g)| *g != endo || !lids.contains(&key(t)));
+    }
+    // drop the nodes of no tet (the lid disks' own nodes) and the triangles that use them
+    let mut new_id = vec![u32::MAX; mesh.nodes.len()];
+    let mut nodes = Vec::new();
+    for t in &mesh.tets {
+        for &a in t {
+            if new_id[a as usize] == u32::MAX {
+                new_id[a as usize] = nodes.len() as u32;
+                nodes.push(mesh.nodes[a as usize]);
+            }
+        }
+    }
+    for t in mesh.tets.iter_mut() {
+        *t = t.map(|a| new_id[a as usize]);
+    }
+    mesh.boundary
+        .retain(|(t, _)| t.iter().all(|&a| new_id[a as usize] != u32::MAX));
+    for (t, _) in mesh.boundary.iter_mut() {
+        *t = t.map(|a| new_id[a as usize]);
+    }
+    mesh.nodes = nodes;
     let read_s = t.elapsed().as_secs_f64();
     let mut materials = BTreeMap::new();
     for tag in mesh.region_names.keys() {
@@ -57,7 +114,7 @@ fn main() {
     let t = Instant::now();
     let mut p = MechanicsProblem::new(mesh, cfg).expect("problem");
     let setup_s = t.elapsed().as_secs_f64();
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_s());
     let rep = p
         .solve_static(
             &Loads {
@@ -68,6 +125,7 @@ fn main() {
         )
         .expect("solve");
     let solve_s = t.elapsed().as_secs_f64();
+    let solve_cpu = cpu_s() - c;
     let its = rep.iterations.max(1) as f64;
     println!(
         "{n_tets} tets, {n_nodes} nodes, {} dofs, nnz {}: read {read_s:.2} s, setup {setup_s:.2} s",
@@ -85,5 +143,50 @@ fn main() {
         rep.assembly_s / its,
         rep.factor_s / its,
         rep.histories
+    );
+    println!(
+        "solve CPU {solve_cpu:.2} s over {} iterations ({} in failed increments): {:.3} s CPU per iteration",
+        rep.iterations + rep.failed_iterations,
+        rep.failed_iterations,
+        solve_cpu / (rep.iterations + rep.failed_iterations).max(1) as f64
+    );
+    // one iteration's parts at the solution, 3 times each (min wall; the machine is shared):
+    // residual + tangent assembly, LDL^T of the (symmetrized) tangent and one solve
+    let u = p.state().u.clone();
+    let loads = Loads {
+        pressures: vec![1e3, 0.5e3, 0.3e3, 0.3e3],
+        activation: Activation::None,
+    };
+    let mut ldlt = fem::solver::Ldlt::new(p.pattern()).unwrap();
+    let (mut wa, mut wf, mut ca, mut cf) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX);
+    for _ in 0..3 {
+        let (t, c) = (Instant::now(), cpu_s());
+        let (r, mut kv) = p.tangent_raw(&u, &loads).unwrap();
+        wa = wa.min(t.elapsed().as_secs_f64());
+        ca = ca.min(cpu_s() - c);
+        let (t, c) = (Instant::now(), cpu_s());
+        let kt: Vec<f64> = p
+            .pattern()
+            .to_matrix(&kv)
+            .transpose()
+            .to_col_major()
+            .unwrap()
+            .val()
+            .to_vec();
+        for (a, b) in kv.iter_mut().zip(&kt) {
+            *a = 0.5 * (*a + b);
+        }
+        fem::solver::apply_dirichlet(p.pattern(), &mut kv, None, p.fixed(), None);
+        ldlt.factor(&kv).unwrap();
+        let mut x = r.clone();
+        ldlt.solve_in_place(&mut x).unwrap();
+        wf = wf.min(t.elapsed().as_secs_f64());
+        cf = cf.min(cpu_s() - c);
+    }
+    println!(
+        "parts (min of 3): assembly {wa:.3} s wall / {ca:.2} s CPU, symmetrize + LDL^T + solve \
+         {wf:.3} s wall / {cf:.2} s CPU; one iteration {:.3} s wall / {:.2} s CPU",
+        wa + wf,
+        ca + cf
     );
 }

@@ -122,7 +122,10 @@ fn main() {
     let o = match o {
         Ok(o) => o,
         Err(e) => {
-            println!("{{\"error\": \"{}\"}}", e.to_string().replace('"', "'"));
+            println!(
+                "{{\"code\": \"ours\", \"error\": \"{}\"}}",
+                e.to_string().replace('"', "'")
+            );
             std::process::exit(1);
         }
     };
