@@ -90,6 +90,18 @@ pub enum Predictor {
     Quadratic,
 }
 
+/// How the coupled inputs run over a communication step [t, t+h].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InputHold {
+    /// Linear ramp from the accepted p(t) to the try p(t+h) (DESIGN.md section 2): second order
+    /// for compliant chambers, but with a stiff chamber (a 3D wall whose step compliance is small
+    /// against the blood inertance, L C / h^2 < 1/12) the interface mode has the eigenvalue
+    /// -2 - sqrt(3) (docs/verification-lv3d.md, "Mechanism").
+    Ramp,
+    /// The end-of-step value p(t+h) held over the step (first order, the interface mode damped).
+    Held,
+}
+
 /// Where a unit's block dV/dp of the coupling Jacobian comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JacobianSource {
@@ -122,6 +134,8 @@ pub struct CouplingOptions {
     /// convergence slows (contraction worse than 1/4), after a failed try, or at the start;
     /// derivative calls cost more than the extra try they sometimes save.
     pub exact_every_try: bool,
+    /// How both units see the inputs over a step.
+    pub inputs: InputHold,
 }
 
 impl Default for CouplingOptions {
@@ -135,6 +149,7 @@ impl Default for CouplingOptions {
             jacobian_b: JacobianSource::Auto,
             fd_rel_step: 1e-6,
             exact_every_try: false,
+            inputs: InputHold::Ramp,
         }
     }
 }
@@ -156,8 +171,19 @@ pub struct StepReport {
     pub terminated: bool,
 }
 
+/// The tries of one accepted (sub)step: the residual vector (mL) of each try.
+#[derive(Debug, Clone, Default)]
+pub struct StepTrace {
+    pub t: f64,
+    pub h: f64,
+    pub tries: Vec<Vec<f64>>,
+}
+
+/// How many accepted steps a diagnosis carries.
+pub const TRACE_STEPS: usize = 8;
+
 /// Why the coupling stopped.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct Diagnosis {
     /// Start of the step that could not be completed.
     pub t: f64,
@@ -168,6 +194,58 @@ pub struct Diagnosis {
     pub worst_pair: Option<usize>,
     /// Per try of the last attempt: the residual vector.
     pub residual_history: Vec<Vec<f64>>,
+    /// The last accepted steps before the stop, oldest first (at most [`TRACE_STEPS`]).
+    pub recent: Vec<StepTrace>,
+}
+
+impl Diagnosis {
+    /// The text of `diagnosis.txt`: the reason, the worst pair, the residual history of the last
+    /// attempt and of the last accepted steps (columns: the pair labels).
+    pub fn text(&self, labels: &[String]) -> String {
+        use std::fmt::Write;
+        let mut f = format!("{self}\n");
+        if let Some(w) = self.worst_pair
+            && let Some(l) = labels.get(w)
+        {
+            let _ = writeln!(f, "chamber with the largest residual: {l}");
+        }
+        let row = |r: &[f64]| {
+            r.iter()
+                .map(|x| format!("{x:.3e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let _ = writeln!(
+            f,
+            "residual history (mL) per try of the last attempt, columns {}:",
+            labels.join(" ")
+        );
+        if self.residual_history.is_empty() {
+            let _ = writeln!(f, "  (none: the attempt failed before its first residual)");
+        }
+        for r in &self.residual_history {
+            let _ = writeln!(f, "  {}", row(r));
+        }
+        let _ = writeln!(
+            f,
+            "last {} accepted steps: residual (mL) per try, columns {}:",
+            self.recent.len(),
+            labels.join(" ")
+        );
+        for s in &self.recent {
+            let _ = writeln!(
+                f,
+                "  step t = {:.6} s, h = {:e} s, {} tries:",
+                s.t,
+                s.h,
+                s.tries.len()
+            );
+            for r in &s.tries {
+                let _ = writeln!(f, "    {}", row(r));
+            }
+        }
+        f
+    }
 }
 
 impl fmt::Display for Diagnosis {
@@ -207,6 +285,16 @@ pub struct Coupler {
     blocks: [Block; 2],
     /// Messages about decisions taken (e.g. a Jacobian check that failed).
     pub notes: Vec<String>,
+    /// The last accepted steps (for diagnoses).
+    trace: std::collections::VecDeque<StepTrace>,
+    /// Oscillation detector over the accepted inputs, with the inputs' labels, t0 and the cycle.
+    monitor: Option<(
+        crate::safeguards::OscillationMonitor,
+        Vec<String>,
+        f64,
+        Option<f64>,
+    )>,
+    fired: Option<String>,
 }
 
 /// Result of one try-loop.
@@ -247,7 +335,23 @@ impl Coupler {
             hist: vec![(t0, p0)],
             blocks,
             notes: Vec::new(),
+            trace: Default::default(),
+            monitor: None,
+            fired: None,
         }
+    }
+
+    /// Watch the accepted inputs for growing step-to-step oscillations
+    /// ([`crate::safeguards`]) and stop with a diagnosis when one is found; `labels` name the
+    /// inputs (e.g. "LV"), `cycle` the beat length for the beat-to-beat criterion.
+    pub fn watch(&mut self, labels: Vec<String>, t0: f64, cycle: Option<f64>) {
+        let m = crate::safeguards::OscillationMonitor::new(self.n, t0, cycle);
+        self.monitor = Some((m, labels, t0, cycle));
+    }
+
+    /// Whether a watched input oscillated in the current or the last beat.
+    pub fn oscillation_active(&self) -> bool {
+        self.monitor.as_ref().is_some_and(|m| m.0.active())
     }
 
     /// The accepted coupled inputs at the current time.
@@ -296,8 +400,34 @@ impl Coupler {
     ) -> Result<Vec<StepReport>, Diagnosis> {
         let mut reports = Vec::new();
         let mut rollbacks = 0;
-        self.advance_rec(a, b, t, h, 0, &mut rollbacks, &mut reports)?;
-        Ok(reports)
+        let res = self.advance_rec(a, b, t, h, 0, &mut rollbacks, &mut reports);
+        let recent: Vec<StepTrace> = self.trace.iter().cloned().collect();
+        match res {
+            Err(mut d) => {
+                d.recent = recent;
+                Err(d)
+            }
+            Ok(()) => match self.fired.take() {
+                Some(reason) => {
+                    let worst = self
+                        .monitor
+                        .as_ref()
+                        .and_then(|m| m.1.iter().position(|l| reason.contains(&format!("p_{l} "))));
+                    Err(Diagnosis {
+                        t: t + h,
+                        h,
+                        reason,
+                        worst_pair: worst,
+                        residual_history: recent
+                            .last()
+                            .map(|s| s.tries.clone())
+                            .unwrap_or_default(),
+                        recent,
+                    })
+                }
+                None => Ok(reports),
+            },
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -315,6 +445,13 @@ impl Coupler {
             TryOutcome::Accepted(mut rep, p) => {
                 rep.rollbacks = *rollbacks;
                 *rollbacks = 0;
+                if let Some((m, labels, t0, cycle)) = &mut self.monitor
+                    && self.fired.is_none()
+                    && let Some(o) = m.push(t + h, &p)
+                {
+                    let l = labels.get(o.input).map(String::as_str).unwrap_or("?");
+                    self.fired = Some(o.describe(l, *cycle, *t0));
+                }
                 self.hist.push((t + h, p));
                 if self.hist.len() > 3 {
                     self.hist.remove(0);
@@ -347,8 +484,10 @@ impl Coupler {
     }
 
     /// Evaluate one try: restore (if asked), set inputs, step, read outputs of one unit.
+    #[allow(clippy::too_many_arguments)]
     fn eval_unit(
         u: &mut dyn Unit,
+        held: bool,
         restore: bool,
         p_start: &[f64],
         p_end: &[f64],
@@ -359,7 +498,7 @@ impl Coupler {
         if restore {
             u.restore_state()?;
         }
-        u.set_coupled_inputs(p_start, p_end, h)?;
+        u.set_coupled_inputs(if held { p_end } else { p_start }, p_end, h)?;
         let st = u.do_step(t, h)?;
         u.coupled_outputs(v)?;
         Ok(st)
@@ -369,6 +508,7 @@ impl Coupler {
     #[allow(clippy::too_many_arguments)]
     fn fd_block(
         u: &mut dyn Unit,
+        held: bool,
         p_start: &[f64],
         p_end: &[f64],
         v0: &[f64],
@@ -383,7 +523,7 @@ impl Coupler {
         for j in 0..n {
             let d = rel * p_end[j].abs().max(1.0);
             pp[j] = p_end[j] + d;
-            Self::eval_unit(u, true, p_start, &pp, t, h, &mut v)?;
+            Self::eval_unit(u, held, true, p_start, &pp, t, h, &mut v)?;
             pp[j] = p_end[j];
             for i in 0..n {
                 jac[i * n + j] = (v[i] - v0[i]) / d;
@@ -394,6 +534,8 @@ impl Coupler {
 
     fn try_step(&mut self, a: &mut dyn Unit, b: &mut dyn Unit, t: f64, h: f64) -> TryOutcome {
         let n = self.n;
+        // held inputs: both units see p(t+h) over the whole step (the start value is the try itself)
+        let held = self.opts.inputs == InputHold::Held;
         let p_start = self.current().to_vec();
         let mut history: Vec<Vec<f64>> = Vec::new();
         let diag = |reason: String, history: &Vec<Vec<f64>>| {
@@ -413,6 +555,7 @@ impl Coupler {
                 reason,
                 worst_pair: worst,
                 residual_history: history.clone(),
+                recent: Vec::new(),
             }
         };
         if let Err(e) = a.save_state() {
@@ -437,9 +580,9 @@ impl Coupler {
         let mut refreshed_this_try = [false; 2];
         for k in 0..self.opts.max_iter {
             let mut terminated = false;
-            let ra = Self::eval_unit(&mut *a, k > 0, &p_start, &p, t, h, &mut va);
+            let ra = Self::eval_unit(&mut *a, held, k > 0, &p_start, &p, t, h, &mut va);
             let rb = if ra.is_ok() {
-                Self::eval_unit(&mut *b, k > 0, &p_start, &p, t, h, &mut vb)
+                Self::eval_unit(&mut *b, held, k > 0, &p_start, &p, t, h, &mut vb)
             } else {
                 Ok(StepStatus::Ok)
             };
@@ -482,6 +625,14 @@ impl Coupler {
                 ));
             }
             if res < self.opts.tol {
+                self.trace.push_back(StepTrace {
+                    t,
+                    h,
+                    tries: history.clone(),
+                });
+                if self.trace.len() > TRACE_STEPS {
+                    self.trace.pop_front();
+                }
                 let rep = StepReport {
                     t,
                     h,
@@ -524,6 +675,7 @@ impl Coupler {
                             let mut fd = vec![0.0; n * n];
                             fd_steps += Self::fd_block(
                                 u,
+                                held,
                                 &p_start,
                                 &p,
                                 v,
@@ -554,6 +706,7 @@ impl Coupler {
                         if need {
                             fd_steps += Self::fd_block(
                                 u,
+                                held,
                                 &p_start,
                                 &p,
                                 v,
@@ -1014,5 +1167,205 @@ mod tests {
             (0.25, vec![f(0.25)]),
         ];
         assert!((c.predict(0.4)[0] - f(0.4)).abs() < 1e-12);
+    }
+}
+
+#[cfg(test)]
+mod interface_mode {
+    //! Linearised coupled step of a chamber with an open inflow valve (docs/verification-lv3d.md,
+    //! "Mechanism"): the wall is an oscillator in volume coordinates, m x'' + c x' + k x = p,
+    //! integrated by Newmark / generalized-alpha with the load at the step's end (force-averaged,
+    //! as `fmu-heart3d/src/solid/newmark.rs`); the blood is the valve's inertance, L Q' = -p, with
+    //! V' = Q integrated exactly for the pressure the circulation sees over the step (the ramp from
+    //! p_n to p_{n+1}, or p_{n+1} held); the coupling enforces x_{n+1} = V_{n+1}. The step map of
+    //! (x, v, a, Q, p) is linear; its eigenvalues with a negative real part are the spurious
+    //! interface (period-2) modes.
+
+    /// (alpha_m, alpha_f, beta, gamma) of a wall integrator.
+    type Scheme = (f64, f64, f64, f64);
+    const PAPER: Scheme = (0.0, 0.0, 0.3, 0.6);
+    fn gen_alpha(r: f64) -> Scheme {
+        let am = (2.0 * r - 1.0) / (r + 1.0);
+        let af = r / (r + 1.0);
+        (am, af, 0.25 * (1.0 - am + af).powi(2), 0.5 - am + af)
+    }
+
+    /// One coupled step of the state s = [x, v, a, Q, p].
+    fn step(
+        w: Scheme,
+        (m, c, k): (f64, f64, f64),
+        l: f64,
+        h: f64,
+        held: bool,
+        s: &[f64],
+    ) -> Vec<f64> {
+        let (am, af, b, g) = w;
+        let (x, v, a, q, p0) = (s[0], s[1], s[2], s[3], s[4]);
+        let wall = |p1: f64| {
+            let xp = x + h * v + h * h * (0.5 - b) * a;
+            let vp = v + h * (1.0 - g) * a;
+            let lhs = (1.0 - am) * m + (1.0 - af) * (c * h * g + k * h * h * b);
+            let rhs = (1.0 - af) * (p1 - c * vp - k * xp) + af * (p0 - c * v - k * x) - am * m * a;
+            let a1 = rhs / lhs;
+            [xp + h * h * b * a1, vp + h * g * a1, a1]
+        };
+        // exact integral of L Q' = -p(s): weights of p_n, p_{n+1} in V and in Q
+        let (w0, w1, u0, u1) = if held {
+            (0.0, 0.5, 0.0, 1.0)
+        } else {
+            (1.0 / 3.0, 1.0 / 6.0, 0.5, 0.5)
+        };
+        let blood = |p1: f64| x + h * q - h * h / l * (w0 * p0 + w1 * p1);
+        let (xw0, xw1) = (wall(0.0)[0], wall(1.0)[0]);
+        let (xb0, xb1) = (blood(0.0), blood(1.0));
+        let p1 = (xb0 - xw0) / ((xw1 - xw0) - (xb1 - xb0));
+        let [x1, v1, a1] = wall(p1);
+        vec![x1, v1, a1, q - h / l * (u0 * p0 + u1 * p1), p1]
+    }
+
+    /// Eigenvalues (re, im) of a small dense matrix: characteristic polynomial by
+    /// Faddeev-LeVerrier, roots by Durand-Kerner.
+    fn eigenvalues(a: &[Vec<f64>]) -> Vec<(f64, f64)> {
+        let n = a.len();
+        let mut c = vec![0.0; n + 1];
+        c[n] = 1.0;
+        let mut mk = vec![vec![0.0; n]; n];
+        for k in 1..=n {
+            let mut m2 = vec![vec![0.0; n]; n];
+            for i in 0..n {
+                for j in 0..n {
+                    m2[i][j] = (0..n).map(|l| a[i][l] * mk[l][j]).sum();
+                }
+                m2[i][i] += c[n - k + 1];
+            }
+            mk = m2;
+            let tr: f64 = (0..n)
+                .map(|i| (0..n).map(|l| a[i][l] * mk[l][i]).sum::<f64>())
+                .sum();
+            c[n - k] = -tr / k as f64;
+        }
+        let mul = |a: (f64, f64), b: (f64, f64)| (a.0 * b.0 - a.1 * b.1, a.0 * b.1 + a.1 * b.0);
+        let div = |a: (f64, f64), b: (f64, f64)| {
+            let d = b.0 * b.0 + b.1 * b.1;
+            ((a.0 * b.0 + a.1 * b.1) / d, (a.1 * b.0 - a.0 * b.1) / d)
+        };
+        let mut z: Vec<(f64, f64)> = (0..n)
+            .map(|k| {
+                let t = 0.4 + 0.9 * k as f64;
+                (1.3 * t.cos(), 1.3 * t.sin())
+            })
+            .collect();
+        for _ in 0..2000 {
+            for i in 0..n {
+                let mut p = (1.0, 0.0);
+                for k in (0..n).rev() {
+                    p = mul(p, z[i]);
+                    p.0 += c[k];
+                }
+                let mut d = (1.0, 0.0);
+                for j in 0..n {
+                    if j != i {
+                        d = mul(d, (z[i].0 - z[j].0, z[i].1 - z[j].1));
+                    }
+                }
+                let q = div(p, d);
+                z[i] = (z[i].0 - q.0, z[i].1 - q.1);
+            }
+        }
+        z
+    }
+
+    /// Largest |lambda| among the eigenvalues with Re lambda < 0 (the interface modes).
+    fn spurious_radius(w: Scheme, mck: (f64, f64, f64), l: f64, h: f64, held: bool) -> f64 {
+        let n = 5;
+        let mut a = vec![vec![0.0; n]; n];
+        for j in 0..n {
+            let mut e = vec![0.0; n];
+            e[j] = 1.0;
+            let r = step(w, mck, l, h, held, &e);
+            for i in 0..n {
+                a[i][j] = r[i];
+            }
+        }
+        eigenvalues(&a)
+            .iter()
+            .filter(|z| z.0 < 0.0)
+            .map(|z| z.0.hypot(z.1))
+            .fold(0.0, f64::max)
+    }
+
+    /// The mitral inertance of the circulation fully open (tab:CircWholeHeartParameter: A_ref
+    /// 15 cm^2, M_max 0.7, rho 1060 kg/m^3: L = 2 pi rho / sqrt(A_eff)), mmHg s^2/mL, and h.
+    const L: f64 = 8.5e-4;
+    const H: f64 = 2e-3;
+
+    /// A quasi-static wall (no mass) of compliance C under the ramp: the characteristic
+    /// polynomial of the step is 6 eps (lambda - 1)^2 + lambda^2 + 4 lambda + 1 = 0 with
+    /// eps = L C / h^2 (derived by hand), so lambda -> -2 - sqrt(3) for a stiff chamber and the
+    /// mode is unstable below eps = 1/12. The numerical step map agrees; held inputs are stable.
+    #[test]
+    fn ramp_with_a_stiff_chamber_has_the_eigenvalue_minus_2_minus_sqrt3() {
+        let rho = |eps: f64, held: bool| {
+            let c = eps * H * H / L;
+            spurious_radius(PAPER, (1e-15, 0.0, 1.0 / c), L, H, held)
+        };
+        assert!((rho(1e-9, false) - (2.0 + 3f64.sqrt())).abs() < 1e-5);
+        let analytic = |eps: f64| {
+            // roots of (6 eps + 1) l^2 + (4 - 12 eps) l + (6 eps + 1)
+            let (a, b) = (6.0 * eps + 1.0, 4.0 - 12.0 * eps);
+            let d = b * b - 4.0 * a * a;
+            if d > 0.0 {
+                (b + d.sqrt()) / (2.0 * a)
+            } else {
+                1.0
+            }
+        };
+        for eps in [1e-3, 0.02, 0.05, 0.08] {
+            assert!((rho(eps, false) - analytic(eps)).abs() < 1e-6, "{eps}");
+            assert!(rho(eps, false) > 1.0);
+        }
+        assert!(rho(0.09, false) <= 1.0 + 1e-9);
+        for eps in [1e-9, 1e-3, 0.05, 1.0] {
+            assert!(rho(eps, true) <= 1.0 + 1e-9, "held, eps {eps}");
+        }
+    }
+
+    /// Over wall-to-blood inertance ratios m/L 1e-3..10 and wall frequencies omega h 0.01..1000
+    /// (Rayleigh alpha1 = 500 1/s): the ramp is unstable for every wall integrator somewhere in
+    /// that range (at a stiff wall); held inputs with the paper's Newmark leave the mode neutral
+    /// (|lambda| = 1: beta 0.3 < (gamma + 1/2)^2 / 4 gives no high-frequency dissipation
+    /// here), with generalized-alpha (rho_inf <= 0.9) it is damped everywhere. At a wall like the
+    /// LV's (m/L 1e-2, omega h 0.5) the paper's scheme with the ramp grows by 3.5 % per step.
+    #[test]
+    fn held_inputs_with_generalized_alpha_damp_the_interface_mode() {
+        let worst = |w: Scheme, held: bool| {
+            let mut r: f64 = 0.0;
+            for im in 0..=8 {
+                let m = 10f64.powf(-3.0 + 0.5 * im as f64) * L;
+                for iw in 0..=10 {
+                    let wh = 10f64.powf(-2.0 + 0.5 * iw as f64);
+                    r = r.max(spurious_radius(
+                        w,
+                        (m, 500.0 * m, m * (wh / H).powi(2)),
+                        L,
+                        H,
+                        held,
+                    ));
+                }
+            }
+            r
+        };
+        for w in [PAPER, gen_alpha(0.5)] {
+            assert!(worst(w, false) > 3.7, "ramp");
+        }
+        assert!((worst(PAPER, true) - 1.0).abs() < 1e-6);
+        for r in [0.0, 0.5, 0.9] {
+            assert!(worst(gen_alpha(r), true) < 1.0, "rho_inf {r}");
+        }
+        let m = 1e-2 * L;
+        let lv = (m, 500.0 * m, m * (0.5 / H).powi(2));
+        let paper_ramp = spurious_radius(PAPER, lv, L, H, false);
+        assert!((paper_ramp - 1.0346).abs() < 1e-3, "{paper_ramp}");
+        assert!(spurious_radius(gen_alpha(0.5), lv, L, H, true) < 0.65);
     }
 }

@@ -17,5 +17,6 @@ pub mod model_description;
 pub mod package;
 pub mod report;
 pub mod run;
+pub mod safeguards;
 pub mod scene;
 pub mod study;

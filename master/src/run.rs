@@ -10,7 +10,8 @@
 //! sides start consistent.
 
 use crate::coupling::{
-    Coupler, CouplingOptions, Diagnosis, JacobianSource, Predictor, StepStatus, Unit, UnitError,
+    Coupler, CouplingOptions, Diagnosis, InputHold, JacobianSource, Predictor, StepStatus, Unit,
+    UnitError,
 };
 use crate::fmu::{CoupledView, Fmu, Instance};
 use crate::model_description::VarType;
@@ -304,6 +305,10 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
                     Some("linear") => Predictor::Linear,
                     _ => Predictor::Quadratic,
                 },
+                inputs: match c.inputs.as_deref() {
+                    Some("held") => InputHold::Held,
+                    _ => InputHold::Ramp,
+                },
                 jacobian_a: jac_source(sc.fmu[ia].jacobian.as_deref()),
                 jacobian_b: jac_source(sc.fmu[ib].jacobian.as_deref()),
                 ..Default::default()
@@ -516,8 +521,14 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
             inputs: &pr.in_b,
             outputs: &pr.out_b,
         };
-        Coupler::new(pr.p0.len(), pr.opts.clone(), t0, pr.p0.clone(), &va, &vb)
+        let mut c = Coupler::new(pr.p0.len(), pr.opts.clone(), t0, pr.p0.clone(), &va, &vb);
+        c.watch(pr.labels.clone(), t0, sc.run.cycle_length);
+        c
     });
+    let mut limit_cycle = sc
+        .run
+        .cycle_length
+        .map(|c| crate::safeguards::LimitCycle::new(t0, c));
     let mut notes = Vec::new();
     if let (Some(pr), Some(_)) = (&pairing, &coupler) {
         let mut vb = vec![0.0; pr.p0.len()];
@@ -662,8 +673,7 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
                         t,
                         h,
                         reason: e.to_string(),
-                        worst_pair: None,
-                        residual_history: vec![],
+                        ..Default::default()
                     });
                     break 'steps;
                 }
@@ -675,8 +685,22 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
         let mut lc_now = false;
         if let Some((i, vr, ty)) = limit_var {
             let v = read_value(&mut members[i].inst, vr, ty).map_err(unit_err)?;
-            if v > 0.5 && summary.limit_cycle_at.is_none() {
+            let osc = coupler.as_ref().is_some_and(|c| c.oscillation_active());
+            // declared when the criterion held at consecutive beat ends without oscillation
+            let declared = match &mut limit_cycle {
+                Some(lc) => lc.observe(t_done, v > 0.5, osc).map(|b| {
+                    format!(
+                        "limit cycle declared at the end of beat {b} (t = {t_done} s): the criterion held at {} consecutive beat ends with no oscillation active",
+                        lc.consecutive
+                    )
+                }),
+                None => (v > 0.5).then(|| format!("limit cycle criterion true at t = {t_done} s")),
+            };
+            if let Some(note) = declared
+                && summary.limit_cycle_at.is_none()
+            {
                 summary.limit_cycle_at = Some(t_done);
+                summary.notes.push(note);
                 lc_now = sc.run.stop_at_limit_cycle;
             }
         }
@@ -757,27 +781,11 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
     );
     meta.write(&out_dir.join("meta.toml"))?;
     if let Some(d) = &summary.stopped {
-        let mut f = std::fs::File::create(out_dir.join("diagnosis.txt")).map_err(io)?;
-        writeln!(f, "{d}").map_err(io)?;
         let labels = pairing
             .as_ref()
             .map(|p| p.labels.clone())
             .unwrap_or_default();
-        if let Some(w) = d.worst_pair
-            && let Some(l) = labels.get(w)
-        {
-            writeln!(f, "chamber with the largest residual: {l}").map_err(io)?;
-        }
-        writeln!(
-            f,
-            "residual history (mL) per try, columns {}:",
-            labels.join(" ")
-        )
-        .map_err(io)?;
-        for r in &d.residual_history {
-            let s: Vec<String> = r.iter().map(|x| format!("{x:.3e}")).collect();
-            writeln!(f, "  {}", s.join(" ")).map_err(io)?;
-        }
+        std::fs::write(out_dir.join("diagnosis.txt"), d.text(&labels)).map_err(io)?;
     }
     if !opts.no_report {
         crate::report::write_report(&out_dir)?;

@@ -95,6 +95,8 @@ pub struct CouplingSection {
     pub max_halvings: usize,
     /// "constant", "linear" or "quadratic" (default).
     pub predictor: Option<String>,
+    /// "ramp" (default: linear from p(t) to p(t+h)) or "held" (p(t+h) over the step).
+    pub inputs: Option<String>,
     pub pairs: Vec<PairSection>,
 }
 
@@ -339,6 +341,14 @@ impl LoadedScene {
                 return Err(self.err(
                     "coupling.predictor",
                     format!("{p:?}; allowed: {PREDICTOR_VALUES}"),
+                ));
+            }
+            if let Some(p) = &c.inputs
+                && !matches!(p.as_str(), "ramp" | "held")
+            {
+                return Err(self.err(
+                    "coupling.inputs",
+                    format!("{p:?}; allowed: \"ramp\", \"held\""),
                 ));
             }
             if c.pairs.is_empty() {

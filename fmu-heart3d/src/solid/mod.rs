@@ -8,8 +8,9 @@
 //!
 //! * [`newmark`]: the Newmark step by warm-started modified Newton (coupling tries).
 //!
-//! Per communication step [t, t+h] with end pressure p (mmHg): one implicit Newmark step
-//! (eq:UpdateDisplacement..eq:UpdateAcceleration, beta 0.3, gamma 0.6, Rayleigh damping) of
+//! Per communication step [t, t+h] with end pressure p (mmHg): one implicit generalized-alpha step
+//! (default, rho_inf 0.5) or Newmark step (eq:UpdateDisplacement..eq:UpdateAcceleration, the
+//! paper's beta 0.3, gamma 0.6: scene key `time_integration = "newmark"`), Rayleigh damping, of
 //! `mechanics::MechanicsProblem`'s equations with the cavity pressure p and eq:Sa active stress at
 //! t + h (mod the cycle length) to a tight Newton tolerance ([`newmark::Newmark`]); the output is
 //! the cavity volume (closed by a lid over the base, mL). dV/dp (mL/mmHg) = (dV/du) (-K^{-1} dR/dp)
@@ -84,6 +85,12 @@ pub struct SolidTable {
     pub newton_rtol: Option<f64>,
     /// Rayleigh damping [alpha1 (1/s), alpha2 (s)] (paper: 500, 0.005)
     pub rayleigh: Option<[f64; 2]>,
+    /// "generalized-alpha" (default, `rho_inf`) or "newmark" (`newmark` = [beta, gamma])
+    pub time_integration: Option<String>,
+    /// generalized-alpha spectral radius at omega h -> infinity, in [0, 1] (default 0.5)
+    pub rho_inf: Option<f64>,
+    /// Newmark [beta, gamma] (paper: 0.3, 0.6)
+    pub newmark: Option<[f64; 2]>,
 }
 
 /// A checked 3D LV specification.
@@ -108,6 +115,7 @@ pub struct SolidSpec {
     pub newton_rtol: f64,
     pub cycle_length: f64,
     pub rayleigh: [f64; 2],
+    pub integrator: newmark::Integrator,
 }
 
 impl Default for SolidSpec {
@@ -131,6 +139,7 @@ impl Default for SolidSpec {
             newton_rtol: 1e-10,
             cycle_length: 1.2,
             rayleigh: [500.0, 0.005],
+            integrator: newmark::Integrator::GeneralizedAlpha { rho_inf: 0.5 },
         }
     }
 }
@@ -322,6 +331,53 @@ impl SolidSpec {
             }
             s.rayleigh = r;
         }
+        match t.time_integration.as_deref() {
+            None if s.formulation != Formulation::P1 => s.integrator = newmark::Integrator::PAPER,
+            None | Some("generalized-alpha") => {
+                if t.newmark.is_some() {
+                    return bad(
+                        "newmark",
+                        "[beta, gamma] needs time_integration = \"newmark\"".into(),
+                    );
+                }
+                let r = t.rho_inf.unwrap_or(0.5);
+                if !(0.0..=1.0).contains(&r) {
+                    return bad("rho_inf", format!("must be in [0, 1], got {r}"));
+                }
+                s.integrator = newmark::Integrator::GeneralizedAlpha { rho_inf: r };
+            }
+            Some("newmark") => {
+                if t.rho_inf.is_some() {
+                    return bad(
+                        "rho_inf",
+                        "needs time_integration = \"generalized-alpha\"".into(),
+                    );
+                }
+                let [beta, gamma] = t.newmark.unwrap_or([0.3, 0.6]);
+                if !(gamma >= 0.5 && gamma <= 1.0 && beta >= 0.25 * gamma && beta <= 0.5) {
+                    return bad(
+                        "newmark",
+                        format!(
+                            "[beta, gamma] with 0.5 <= gamma <= 1 and gamma / 4 <= beta <= 0.5, got {:?}",
+                            [beta, gamma]
+                        ),
+                    );
+                }
+                s.integrator = newmark::Integrator::Newmark { beta, gamma };
+            }
+            Some(x) => {
+                return bad(
+                    "time_integration",
+                    format!("{x:?}; allowed: \"generalized-alpha\", \"newmark\""),
+                );
+            }
+        }
+        if s.formulation != Formulation::P1 && s.integrator != newmark::Integrator::PAPER {
+            return bad(
+                "time_integration",
+                "the ANP formulation steps with the paper's Newmark (beta 0.3, gamma 0.6): set time_integration = \"newmark\"".into(),
+            );
+        }
         Ok(s)
     }
 
@@ -502,9 +558,15 @@ impl SolidLv {
             .mesh
             .boundary_triangles(TAG_ENDO)
             .map_err(|e| err_s("endocardium", e))?;
+        if prob.block() != 3 && spec.integrator != newmark::Integrator::PAPER {
+            return Err(
+                "3D LV: the ANP formulation steps with the paper's Newmark (beta 0.3, gamma 0.6) only"
+                    .into(),
+            );
+        }
         let newmark = if prob.block() == 3 {
             Some(
-                newmark::Newmark::new(&mut prob, endo, cfg.dynamics, cfg.newton)
+                newmark::Newmark::new(&mut prob, endo, cfg.dynamics, spec.integrator, cfg.newton)
                     .map_err(|e| err_s("Newmark solver", e))?,
             )
         } else {
@@ -998,6 +1060,7 @@ mod tests {
     fn anp_formulation_steps_with_full_newton() {
         let mut lv = SolidLv::new(SolidSpec {
             formulation: Formulation::AveragedNodalPressure,
+            integrator: newmark::Integrator::PAPER,
             unloading: false,
             ..small(1e6, None)
         })

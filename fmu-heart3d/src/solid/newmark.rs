@@ -1,14 +1,22 @@
-//! Newmark step of the 3D LV (paper eq:UpdateDisplacement..eq:UpdateAcceleration, beta 0.3,
-//! gamma 0.6, Rayleigh damping D = alpha1 M + alpha2 K_0) solved by a modified Newton method with
-//! warm starts, built for the strong coupling's repeated tries of one step.
+//! Newmark / generalized-alpha step of the 3D LV (paper eq:UpdateDisplacement..eq:UpdateAcceleration,
+//! beta 0.3, gamma 0.6, Rayleigh damping D = alpha1 M + alpha2 K_0) solved by a modified Newton
+//! method with warm starts, built for the strong coupling's repeated tries of one step.
 //!
 //! With c0 = 1 / (beta h^2), a(u) = c0 (u - u_n - h v_n) - (1 / (2 beta) - 1) a_n and
 //! v(u) = v_n + h ((1 - gamma) a_n + gamma a(u)), the step solves
 //!
 //! ```text
-//!   G(u) = R(u; p, t_{n+1}) + M (a(u) + alpha1 v(u)) + alpha2 K_0 v(u) = 0
-//!   K_G(u) = K(u) + c0 (1 + alpha1 gamma h) M + alpha2 gamma h c0 K_0
+//!   G(u) = (1 - af) R(u; p, t_{n+1}) + af R_n + M (a_m(u) + alpha1 v_f(u)) + alpha2 K_0 v_f(u) = 0
+//!   a_m = (1 - am) a(u) + am a_n,   v_f = (1 - af) v(u) + af v_n,   R_n = R(u_n; p_n, t_n)
+//!   K_G(u) = (1 - af) (K(u) + c0 (alpha1 gamma h) M + alpha2 gamma h c0 K_0) + (1 - am) c0 M
 //! ```
+//!
+//! am = af = 0 is the paper's Newmark step. [`Integrator::GeneralizedAlpha`] is Chung & Hulbert's
+//! (1993) generalized-alpha method in its force-averaged form (the internal and pressure forces
+//! averaged between the step's ends, as in Erlicher et al. 2002): am = (2 rho - 1) / (rho + 1),
+//! af = rho / (rho + 1), beta = (1 - am + af)^2 / 4, gamma = 1/2 - am + af, second order, with
+//! the spectral radius rho (`rho_inf`) at omega h -> infinity. It damps the highest modes by
+//! construction, which the coupled chamber needs (docs/verification-lv3d.md, "Mechanism").
 //!
 //! (R, K: `MechanicsProblem::residual` / `tangent_raw`, internal minus follower-pressure forces and
 //! their exact tangent; M the consistent mass; K_0 the internal-force tangent at u_n): the
@@ -107,6 +115,11 @@ struct Start {
     h: f64,
     a_off: Vec<f64>,
     v_off: Vec<f64>,
+    /// (1 - am) a_off + am a_n and (1 - af) v_off + af v_n: the constant parts of a_m(u), v_f(u)
+    am_off: Vec<f64>,
+    vf_off: Vec<f64>,
+    /// af R(u_n; p_n, t_n) (None when af = 0)
+    r_n: Option<Vec<f64>>,
     /// internal-force tangent at u_n (alpha2 != 0 only)
     k0: Option<Vec<f64>>,
 }
@@ -133,10 +146,42 @@ pub struct StepInfo {
     pub residuals: Vec<f64>,
 }
 
+/// Time integration of the step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    /// Newmark with these beta, gamma (paper: 0.3, 0.6).
+    Newmark { beta: f64, gamma: f64 },
+    /// Chung-Hulbert generalized-alpha with this rho_inf in [0, 1].
+    GeneralizedAlpha { rho_inf: f64 },
+}
+
+impl Integrator {
+    /// The paper's Newmark values.
+    pub const PAPER: Integrator = Integrator::Newmark {
+        beta: 0.3,
+        gamma: 0.6,
+    };
+
+    /// (alpha_m, alpha_f, beta, gamma).
+    pub fn coefficients(&self) -> (f64, f64, f64, f64) {
+        match *self {
+            Integrator::Newmark { beta, gamma } => (0.0, 0.0, beta, gamma),
+            Integrator::GeneralizedAlpha { rho_inf: r } => {
+                let am = (2.0 * r - 1.0) / (r + 1.0);
+                let af = r / (r + 1.0);
+                (am, af, 0.25 * (1.0 - am + af).powi(2), 0.5 - am + af)
+            }
+        }
+    }
+}
+
 /// The step solver (a workspace: factorization, warm-start data; the mechanical state itself is
 /// passed in and returned).
 pub struct Newmark {
     dynamics: Dynamics,
+    /// generalized-alpha weights (0, 0: Newmark)
+    alpha_m: f64,
+    alpha_f: f64,
     newton: NewtonOptions,
     mass: Vec<f64>,
     transpose_slot: Vec<usize>,
@@ -166,13 +211,19 @@ fn norm(v: &[f64]) -> f64 {
 }
 
 impl Newmark {
-    /// A solver for `prob` whose pressure surface 0 is made of the triangles `endo`.
+    /// A solver for `prob` whose pressure surface 0 is made of the triangles `endo`; `dynamics`
+    /// gives the Rayleigh coefficients, `integrator` the time integration (its beta, gamma
+    /// replace those of `dynamics`).
     pub fn new(
         prob: &mut MechanicsProblem,
         endo: Vec<[u32; 3]>,
-        dynamics: Dynamics,
+        mut dynamics: Dynamics,
+        integrator: Integrator,
         newton: NewtonOptions,
     ) -> Result<Self, Error> {
+        let (alpha_m, alpha_f, beta, gamma) = integrator.coefficients();
+        dynamics.beta = beta;
+        dynamics.gamma = gamma;
         if prob.block() != 3 {
             return Err(Error::Config(
                 "the warm-started Newmark solver supports the P1 formulation only".into(),
@@ -191,6 +242,8 @@ impl Newmark {
         }
         let mut s = Self {
             dynamics,
+            alpha_m,
+            alpha_f,
             newton,
             mass,
             transpose_slot,
@@ -251,6 +304,20 @@ impl Newmark {
         let v_off: Vec<f64> = (0..nd)
             .map(|i| from.v[i] + h * (1.0 - g) * from.a[i] + h * g * a_off[i])
             .collect();
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        let am_off: Vec<f64> = (0..nd)
+            .map(|i| (1.0 - am) * a_off[i] + am * from.a[i])
+            .collect();
+        let vf_off: Vec<f64> = (0..nd)
+            .map(|i| (1.0 - af) * v_off[i] + af * from.v[i])
+            .collect();
+        let r_n = if af != 0.0 {
+            let mut r = prob.residual(&from.u, &from.loads)?;
+            r.iter_mut().for_each(|x| *x *= af);
+            Some(r)
+        } else {
+            None
+        };
         let k0 = if self.dynamics.alpha2 != 0.0 {
             let l0 = Loads {
                 pressures: vec![0.0; from.loads.pressures.len().max(1)],
@@ -288,6 +355,9 @@ impl Newmark {
             h,
             a_off,
             v_off,
+            am_off,
+            vf_off,
+            r_n,
             k0,
         });
         Ok(())
@@ -303,18 +373,25 @@ impl Newmark {
         let t0 = Instant::now();
         let st = self.start.as_ref().expect("start set");
         let mut r = prob.residual(u, loads)?;
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        if let Some(r_n) = &st.r_n {
+            r.iter_mut()
+                .zip(r_n)
+                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
+        }
         let c0 = self.c0(st.h);
         let gc = self.dynamics.gamma * st.h * c0;
+        let (cam, cvf) = ((1.0 - am) * c0, (1.0 - af) * gc);
         let a1 = self.dynamics.alpha1;
         let n = u.len();
         let mix: Vec<f64> = (0..n)
-            .map(|i| (c0 * u[i] + st.a_off[i]) + a1 * (gc * u[i] + st.v_off[i]))
+            .map(|i| (cam * u[i] + st.am_off[i]) + a1 * (cvf * u[i] + st.vf_off[i]))
             .collect();
         let mut y = vec![0.0; n];
         prob.pattern().mul_vec(&self.mass, &mix, &mut y);
         r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
         if let Some(k0) = &st.k0 {
-            let v: Vec<f64> = (0..n).map(|i| gc * u[i] + st.v_off[i]).collect();
+            let v: Vec<f64> = (0..n).map(|i| cvf * u[i] + st.vf_off[i]).collect();
             prob.pattern().mul_vec(k0, &v, &mut y);
             let a2 = self.dynamics.alpha2;
             r.iter_mut().zip(&y).for_each(|(a, b)| *a += a2 * b);
@@ -339,12 +416,16 @@ impl Newmark {
         let st = self.start.as_ref().expect("start set");
         let (_, mut kv) = prob.tangent_raw(u, loads)?;
         let c0 = self.c0(st.h);
-        let cm = c0 * (1.0 + self.dynamics.alpha1 * self.dynamics.gamma * st.h);
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        let cm = c0 * ((1.0 - am) + (1.0 - af) * self.dynamics.alpha1 * self.dynamics.gamma * st.h);
+        if af != 0.0 {
+            kv.iter_mut().for_each(|k| *k *= 1.0 - af);
+        }
         kv.iter_mut()
             .zip(&self.mass)
             .for_each(|(k, m)| *k += cm * m);
         if let Some(k0) = &st.k0 {
-            let ck = self.dynamics.alpha2 * self.dynamics.gamma * st.h * c0;
+            let ck = (1.0 - af) * self.dynamics.alpha2 * self.dynamics.gamma * st.h * c0;
             kv.iter_mut().zip(k0).for_each(|(k, m)| *k += ck * m);
         }
         apply_dirichlet(prob.pattern(), &mut kv, None, prob.fixed(), None);
@@ -573,7 +654,8 @@ impl Newmark {
             Some(l) => (l.dudp, l.dudp_here),
             None => (None, false),
         };
-        let f_p = self.pressure_load(prob, &u);
+        let mut f_p = self.pressure_load(prob, &u);
+        f_p.iter_mut().for_each(|x| *x *= 1.0 - self.alpha_f);
         self.last = Some(Last {
             p,
             u: u.clone(),
@@ -623,10 +705,11 @@ impl Newmark {
             self.last = None;
         }
         self.refresh(prob, &end.u, &end.loads)?;
+        let s = 1.0 - self.alpha_f;
         let mut dudp: Vec<f64> = self
             .pressure_load(prob, &end.u)
             .iter()
-            .map(|x| -x)
+            .map(|x| -s * x)
             .collect();
         self.solve(&mut dudp)?;
         let g = prob.cavity_volume_gradient(0);
@@ -653,9 +736,55 @@ mod tests {
             mesh: [2, 6, 8],
             unloading: false,
             rayleigh,
+            integrator: Integrator::PAPER,
             ..Default::default()
         })
         .unwrap()
+    }
+
+    /// Order of accuracy, a convergence rate against the same solver at h = 0.125 ms: the cavity
+    /// volume after a pressure pulse (8 + 6 sin(2 pi t / 16 ms) mmHg, 16 ms) converges with order 2
+    /// for generalized-alpha (rho_inf 0.5: measured 2.24, 2.17) and with order 1 asymptotically for
+    /// the paper's Newmark (gamma 0.6 > 1/2: measured 1.51, 1.45 at these steps, decreasing).
+    #[test]
+    fn generalized_alpha_is_second_order() {
+        let t_end = 0.016;
+        let pulse = |t: f64| 8.0 + 6.0 * (2.0 * std::f64::consts::PI * t / t_end).sin();
+        for (integrator, range) in [
+            (Integrator::GeneralizedAlpha { rho_inf: 0.5 }, 1.8..2.5),
+            (Integrator::PAPER, 0.8..1.6),
+        ] {
+            let mut lv = SolidLv::new(SolidSpec {
+                mesh: [2, 6, 8],
+                unloading: false,
+                rayleigh: [500.0, 0.0],
+                integrator,
+                ..Default::default()
+            })
+            .unwrap();
+            let st0 = lv.initial_state(8.0, 0.0).unwrap().state;
+            let mut volume = |h: f64| {
+                let mut st = st0.clone();
+                let mut v = 0.0;
+                for k in 0..(t_end / h).round() as usize {
+                    let s = lv.step(&st, h, pulse((k + 1) as f64 * h)).unwrap();
+                    v = s.volume;
+                    st = s.state;
+                }
+                v
+            };
+            let v_ref = volume(1.25e-4);
+            let e: Vec<f64> = [2e-3, 1e-3, 5e-4]
+                .iter()
+                .map(|&h| (volume(h) - v_ref).abs())
+                .collect();
+            let orders = [(e[0] / e[1]).log2(), (e[1] / e[2]).log2()];
+            eprintln!("{integrator:?}: errors {e:?} mL, orders {orders:?}");
+            assert!(
+                orders.iter().all(|o| range.contains(o)),
+                "{integrator:?}: orders {orders:?}, want {range:?}"
+            );
+        }
     }
 
     /// The warm-started modified Newton reaches the same step solution as the full Newton of
