@@ -124,3 +124,140 @@ fn lv_ellipsoid_coarse_one_beat() {
     let lv3d = root().join("results/lv-ellipsoid-coarse/lv3d");
     assert!(lv3d.join("edpvr.csv").exists() && lv3d.join("lv.pvd").exists());
 }
+
+/// Edits that turn the coarse LV scene into a cheap variant (1 x 6 x 8 elements, 384 tets,
+/// step 4 ms) read back through `@self`, with its own output folders.
+fn cheap(name: &str) -> Vec<(&'static str, String)> {
+    vec![
+        (
+            "path = \"lv-ellipsoid-coarse.toml\"",
+            "path = \"@self\"".into(),
+        ),
+        ("mesh = [2, 8, 12]", "mesh = [1, 6, 8]".into()),
+        ("step = 0.002", "step = 0.004".into()),
+        ("vtu_interval = 0.05", "vtu_interval = 0.0".into()),
+        (
+            "output = \"../../results/lv-ellipsoid-coarse/lv3d\"",
+            format!("output = \"../../results/{name}/lv3d\""),
+        ),
+    ]
+}
+
+/// An injected unstable setting, the paper's Newmark (beta 0.3, gamma 0.6) with the master's
+/// linear pressure ramp (docs/verification-lv3d.md, "Mechanism": the interface mode grows), is
+/// stopped by the oscillation detector with a diagnosis, not by a crash: at the end of beat 2
+/// (measured: t = 2.404 s, largest alternating amplitude of p_LV 0.67 -> 27.2 mmHg in beats
+/// 1 -> 2), with the results so far and the last steps' residual history written.
+#[test]
+fn old_settings_are_stopped_by_the_oscillation_detector() {
+    let mut edits = cheap("lv-old-settings");
+    edits.push(("inputs = \"held\"", "inputs = \"ramp\"".into()));
+    edits.push((
+        "time_integration = \"generalized-alpha\"",
+        "time_integration = \"newmark\"".into(),
+    ));
+    edits.push(("rho_inf = 0.5 ", "newmark = [0.3, 0.6] ".into()));
+    let e: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (*a, b.as_str())).collect();
+    let v = variant(
+        "models/scenes/lv-ellipsoid-coarse.toml",
+        "lv-old-settings",
+        &e,
+    );
+    let out = out_dir("lv-old-settings");
+    let r = run_scene(
+        &v,
+        &RunOptions {
+            out: Some(out.clone()),
+            beats: Some(4),
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    let d = r.stopped.as_ref().expect("the detector stops the run");
+    eprintln!("{d}");
+    assert!(
+        d.reason.contains("period-2") && d.reason.contains("p_LV"),
+        "{}",
+        d.reason
+    );
+    assert!(d.t < 3.6, "stopped only at {} s", d.t);
+    let text = std::fs::read_to_string(out.join("diagnosis.txt")).unwrap();
+    assert!(text.contains("last 8 accepted steps"), "{text}");
+    let ts = table(&out.join("timeseries.csv"));
+    let t = ts.col("time").unwrap();
+    assert!(
+        *t.last().unwrap() > 2.3,
+        "results up to the stop are written"
+    );
+    assert!(ts.col("p_LV").unwrap().iter().all(|x| x.is_finite()));
+}
+
+/// The fixed scheme (p(t+h) held, generalized-alpha rho_inf 0.5) over many beats, on the cheap
+/// variant with the paper's S_peak (450 kPa; the 1-element wall is stiffer than the coarse
+/// scene's): max |second difference| of p_LV below 5 mmHg in every beat (measured 1.80-2.60),
+/// and `stop_at_limit_cycle` stops the run once the master declares the limit cycle (the
+/// circulation's |SV_diff| < 1 mL at 2 consecutive beat ends, no oscillation active; measured:
+/// end of beat 20, t = 24 s, 81 s wall on the loaded 2-core machine). The 20-beat coarse-scene
+/// run is a benchmark in docs/verification-lv3d.md (about 20 min, too slow for CI).
+#[test]
+fn cheap_variant_reaches_the_limit_cycle_without_oscillation() {
+    let mut edits = cheap("lv-cheap-limit-cycle");
+    edits.push(("S_peak = 250e3", "S_peak = 450e3".into()));
+    edits.push((
+        "stop_at_limit_cycle = false",
+        "stop_at_limit_cycle = true".into(),
+    ));
+    let e: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (*a, b.as_str())).collect();
+    let v = variant(
+        "models/scenes/lv-ellipsoid-coarse.toml",
+        "lv-cheap-limit-cycle",
+        &e,
+    );
+    let out = out_dir("lv-cheap-limit-cycle");
+    let t0 = std::time::Instant::now();
+    let r = run_scene(
+        &v,
+        &RunOptions {
+            out: Some(out.clone()),
+            beats: Some(26),
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    eprintln!(
+        "cheap variant: {:.1} s wall, limit cycle at {:?}, notes {:?}",
+        t0.elapsed().as_secs_f64(),
+        r.limit_cycle_at,
+        r.notes
+    );
+    assert!(r.ok(), "stopped: {:?}", r.stopped);
+    let t_lc = r
+        .limit_cycle_at
+        .expect("limit cycle declared within 26 beats");
+    assert!(
+        (r.t_end - t_lc).abs() < 1e-9,
+        "stop_at_limit_cycle: run ended at {} s, limit cycle at {t_lc} s",
+        r.t_end
+    );
+    assert!(
+        r.notes
+            .iter()
+            .any(|n| n.contains("declared at the end of beat"))
+    );
+    let ts = table(&out.join("timeseries.csv"));
+    let t = ts.col("time").unwrap();
+    let p = ts.col("p_LV").unwrap();
+    let beats = (t_lc / 1.2).round() as usize;
+    assert!(beats >= 5, "declared after {beats} beats");
+    for b in 0..beats {
+        let idx: Vec<usize> = (1..t.len() - 1)
+            .filter(|&i| t[i] >= b as f64 * 1.2 && t[i] < (b + 1) as f64 * 1.2)
+            .collect();
+        let d2 = idx
+            .iter()
+            .map(|&i| (p[i + 1] - 2.0 * p[i] + p[i - 1]).abs())
+            .fold(0.0, f64::max);
+        eprintln!("beat {}: max |2nd difference| of p_LV {d2:.2} mmHg", b + 1);
+        assert!(d2 < 5.0, "beat {}: {d2} mmHg", b + 1);
+    }
+}

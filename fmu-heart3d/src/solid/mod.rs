@@ -354,7 +354,7 @@ impl SolidSpec {
                     );
                 }
                 let [beta, gamma] = t.newmark.unwrap_or([0.3, 0.6]);
-                if !(gamma >= 0.5 && gamma <= 1.0 && beta >= 0.25 * gamma && beta <= 0.5) {
+                if !((0.5..=1.0).contains(&gamma) && (0.25 * gamma..=0.5).contains(&beta)) {
                     return bad(
                         "newmark",
                         format!(
