@@ -267,6 +267,9 @@ fn real_main() -> Result<ExitCode, String> {
             } else {
                 study::run_local(&st, &opts)?
             };
+            if r.interrupted {
+                eprintln!("interrupted: continue with --resume");
+            }
             println!(
                 "{}: {} case(s) run, {} already finished, {} failed; summary in {}",
                 file.display(),

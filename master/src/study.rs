@@ -771,8 +771,13 @@ fn spawn_case(out: &Path, c: &CasePlan, threads: usize) -> Result<Child, String>
         .stdout(log)
         .stderr(log2);
     die_with_parent(&mut cmd);
-    cmd.spawn()
-        .map_err(|e| format!("starting case {}: {e}", c.name))
+    let child = cmd
+        .spawn()
+        .map_err(|e| format!("starting case {}: {e}", c.name))?;
+    // The running case's process id (to stop one case: kill $(cat DIR/cases/NAME/pid)).
+    std::fs::write(d.join("pid"), format!("{}\n", child.id()))
+        .map_err(|e| format!("{}: {e}", d.display()))?;
+    Ok(child)
 }
 
 /// A case dies with the study that started it (however the study is killed), so that a resumed
@@ -855,6 +860,8 @@ pub struct StudyOutcome {
     pub ran: Vec<String>,
     pub skipped: Vec<String>,
     pub failed: Vec<String>,
+    /// A case was ended by a signal: the remaining cases were not started.
+    pub interrupted: bool,
 }
 
 /// `DIR/study.lock`: one driver per study folder. Holds the driver's pid; a lock whose process is
@@ -1070,14 +1077,29 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
                             }
                         }
                         None => {
+                            // Ended by a signal (or exit 128 + signal after a clean stop on one):
+                            // someone is stopping the study, so start nothing more.
+                            let signalled = st.code().is_none_or(|c| c >= 128);
                             say(
                                 &main,
                                 format!(
-                                    "case {}: failed ({st}); see {}",
+                                    "case {}: {} ({st}); see {}",
                                     c.name,
+                                    if signalled { "interrupted" } else { "failed" },
                                     case_dir(&out, &c.name).join("run.log").display()
                                 ),
                             );
+                            if signalled && !queue.is_empty() {
+                                say(
+                                    &main,
+                                    format!(
+                                        "not starting the {} remaining case(s); continue with --resume",
+                                        queue.len()
+                                    ),
+                                );
+                                queue.clear();
+                            }
+                            outcome.interrupted |= signalled;
                             failed.insert(c.name.clone());
                             outcome.failed.push(c.name.clone());
                         }
@@ -1535,10 +1557,10 @@ pub fn summary_rows(study: &Study, out: &Path) -> Vec<Row> {
         let (cd, done) = &data[&c.name];
         let mut r = Row {
             case: c.name.clone(),
-            status: match (done, cd) {
-                (Some(d), _) => d.status.clone(),
-                (None, Some(_)) => "unfinished".into(),
-                (None, None) => "not run".into(),
+            status: match done {
+                Some(d) => d.status.clone(),
+                None if case_dir(out, &c.name).exists() => "unfinished".into(),
+                None => "not run".into(),
             },
             wall_s: done.as_ref().map(|d| d.wall_s),
             paper: c.paper,

@@ -598,3 +598,58 @@ fn killed_study_leaves_no_marker_and_resumes() {
         ("ok", 15.0)
     );
 }
+
+/// A case ended by a signal (someone stopping the study) makes the study start nothing more.
+#[test]
+fn signalled_case_stops_the_study() {
+    fmus();
+    let dir = tmp("signalled");
+    let out = dir.join("out");
+    let f = study_file(
+        &dir,
+        "three",
+        "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 15 }\n[[case]]\nname = \"A\"\n[[case]]\nname = \"B\"\n[[case]]\nname = \"C\"\n",
+    );
+    let driver = std::process::Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args([
+            "study",
+            f.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--jobs",
+            "1",
+        ])
+        .current_dir(root())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = out.join("cases/A/pid");
+    let t0 = std::time::Instant::now();
+    while !pid.exists() || !out.join("cases/A/run/timeseries.csv").exists() {
+        assert!(t0.elapsed().as_secs() < 120, "case A did not start");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let p = std::fs::read_to_string(&pid).unwrap();
+    let st = std::process::Command::new("kill")
+        .args(["-TERM", p.trim()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let o = driver.wait_with_output().unwrap();
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("case A: interrupted") && t.contains("not starting the 2 remaining case(s)"),
+        "{t}"
+    );
+    assert!(
+        t.contains("0 case(s) run, 0 already finished, 1 failed"),
+        "{t}"
+    );
+    assert!(!out.join("cases/A/done.toml").exists() && !out.join("cases/B").exists());
+    let (_, rows) = summary(&out);
+    let status: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
+    assert_eq!(status, ["unfinished", "not run", "not run"]);
+}
