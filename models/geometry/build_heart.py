@@ -16,7 +16,9 @@ Construction (all lengths in mm while building, written in m):
   pulmonary artery sit on their valve, so atrial and ventricular myocardium never share a node
   (the electrical insulation of the annulus fibrosus; the paper's AV delay is a separate stimulus);
 * atria: ellipsoidal shells (wall 2.5 mm) that touch in an interatrial septum (the only electrical
-  RA-LA connection of this model), with four pulmonary veins on the LA and both venae cavae on the RA;
+  RA-LA connection of this model), with four pulmonary veins on the LA and both venae cavae on the RA,
+  and an appendage on each (`APPENDAGES`: ellipsoidal lobes fused to the atrium, part of its region,
+  located by `appendages` in the landmark file);
 * every myocardial wall and valve plate is split by a helper mid-surface, so that a
   tetrahedron can never span a wall: at least two elements through every wall by construction;
 * the pericardium is a layer of thickness `T_PERI` around the heart (the union of the dilated outer
@@ -74,6 +76,18 @@ PVS = {
 CAVAE = {
     "SVC": ((0.05, 0.15, 1.0), 9.0),
     "IVC": ((0.35, -0.85, -0.25), 10.0),
+}
+# atrial appendages (issue 11): ellipsoidal lobes with the atrial wall thickness. `base`: direction
+# of the base point on the atrium's mid-ellipsoid (normalised coordinates); `axis`: direction of
+# the lobe; `cav`: cavity semi-axes (along the axis, across, across); the cavity starts `inset` mm
+# inside the atrial cavity, so the two cavities are one. The LAA sits anterolaterally-superiorly on
+# the LA, lateral of the anterior line (AL) and at the end of Bachmann's bundle; the RAA
+# anterolaterally-superiorly on the RA, next to the SVC (the sinus node lies at their junction).
+APPENDAGES = {
+    "LAA": dict(atrium="LA", base=(-0.55, 0.75, 0.45), axis=(-0.45, 0.85, 0.10),
+                cav=(14.0, 7.0, 5.5), inset=4.0),
+    "RAA": dict(atrium="RA", base=(0.45, 0.80, 0.35), axis=(0.75, 0.60, 0.25),
+                cav=(11.0, 6.5, 5.0), inset=3.0),
 }
 
 RESOLUTIONS = {
@@ -150,6 +164,31 @@ def cylinder(p, d, length, r):
     d = np.asarray(d, float)
     d = d / np.linalg.norm(d) * length
     return (3, occ.addCylinder(p[0], p[1], p[2], d[0], d[1], d[2], r))
+
+
+def rotated_ellipsoid(c, s, d):
+    """Ellipsoid with centre c and semi-axes s, its first axis along the direction d."""
+    t = ellipsoid((0.0, 0.0, 0.0), s)
+    d = np.asarray(d, float)
+    d = d / np.linalg.norm(d)
+    ax = np.cross([1.0, 0.0, 0.0], d)
+    if np.linalg.norm(ax) > 1e-12:
+        occ.rotate([t], 0, 0, 0, ax[0], ax[1], ax[2], math.acos(max(-1.0, min(1.0, d[0]))))
+    occ.translate([t], c[0], c[1], c[2])
+    return t
+
+
+def appendage_frames(la_c, ra_c):
+    """Per appendage: base point on the atrial mid-wall, unit axis, centre of the lobe (mm)."""
+    out = {}
+    for name, a in APPENDAGES.items():
+        c, s = (la_c, LA_IN) if a["atrium"] == "LA" else (ra_c, RA_IN)
+        mid_s = tuple(x + T_ATRIA / 2 for x in s)
+        p, _ = ellipsoid_point_normal(c, mid_s, a["base"])
+        d = np.asarray(a["axis"], float)
+        d = d / np.linalg.norm(d)
+        out[name] = dict(atrium=a["atrium"], base=p, axis=d, centre=p + d * (a["cav"][0] - a["inset"]))
+    return out
 
 
 def ellipsoid_point_normal(c, s, u):
@@ -230,10 +269,25 @@ def build():
     ra_in = intersect(ellipsoid(ra_c, RA_IN), halfspace_z(lo=above))
     la_mid = intersect(ellipsoid(la_c, la_mid_s), halfspace_z(lo=above))
     ra_mid = intersect(ellipsoid(ra_c, ra_mid_s), halfspace_z(lo=above))
+    # appendages: lobes fused to the atrial outer shape, mid-surface helper and cavity
+    apps = appendage_frames(la_c, ra_c)
+    app_in = {}
+    for name, a in apps.items():
+        cav = APPENDAGES[name]["cav"]
+        grow = lambda t: tuple(x + t for x in cav)
+        out_e = rotated_ellipsoid(a["centre"], grow(T_ATRIA), a["axis"])
+        mid_e = rotated_ellipsoid(a["centre"], grow(T_ATRIA / 2), a["axis"])
+        app_in[name] = rotated_ellipsoid(a["centre"], cav, a["axis"])
+        if a["atrium"] == "LA":
+            la_out = fuse(la_out + [out_e])
+            la_mid = fuse(la_mid + [mid_e])
+        else:
+            ra_out = fuse(ra_out + [out_e])
+            ra_mid = fuse(ra_mid + [mid_e])
 
     vessel = {}
-    la_cav = copy(la_in)
-    ra_cav = copy(ra_in)
+    la_cav = fuse(copy(la_in) + [app_in["LAA"]])
+    ra_cav = fuse(copy(ra_in) + [app_in["RAA"]])
     lumens = {}
     for name, v in veins.items():
         outer, lumen = vein_solids(v)
@@ -276,6 +330,9 @@ def build():
             intersect(ellipsoid(ra_c, tuple(a + tp for a in ra_out_s)), halfspace_z(lo=0.0)),
         ]
         parts = [p[0] for p in parts]
+        for name, a in apps.items():
+            cav = APPENDAGES[name]["cav"]
+            parts.append(rotated_ellipsoid(a["centre"], tuple(x + T_ATRIA + tp for x in cav), a["axis"]))
         return fuse(parts)
 
     peri_all = dilated(T_PERI)
@@ -291,7 +348,7 @@ def build():
     helpers = dict(h_lv=lv_mid, h_rv=rv_mid, h_valve=[valve_mid], h_la=la_mid, h_ra=ra_mid,
                    h_split=[peri_split],
                    h_lvout=lv_out, h_rvout=rv_out, h_laout=la_out, h_raout=ra_out)
-    geo = dict(veins=veins, la_c=la_c, ra_c=ra_c)
+    geo = dict(veins=veins, la_c=la_c, ra_c=ra_c, appendages=apps)
     return L, helpers, geo
 
 
@@ -362,6 +419,8 @@ def build_geometry(prefix):
     g2 = dict(geo)
     g2["veins"] = {k: dict(v, ostium=list(map(float, v["ostium"])), axis=list(map(float, v["axis"])))
                    for k, v in geo["veins"].items()}
+    g2["appendages"] = {k: {q: (list(map(float, x)) if q != "atrium" else x) for q, x in v.items()}
+                        for k, v in geo["appendages"].items()}
     with open(prefix + ".json", "w") as f:
         json.dump(dict(geo=g2, coms=[[list(occ.getCenterOfMass(3, v)), lab]
                                        for v, lab in region.items()]), f)
@@ -668,6 +727,7 @@ def write_outputs(d, outdir, name, res):
                        axis=[float(a) for a in v["axis"]], radius=v["r"] * 1e-3)
                for k, v in geo["veins"].items()},
         sinus_node=sinus_node(geo),
+        appendages=appendage_landmarks(geo),
         wall_thickness=dict(LV=T_LV * 1e-3, RV=T_RV * 1e-3, LA=T_ATRIA * 1e-3, RA=T_ATRIA * 1e-3,
                             pericardium=T_PERI * 1e-3),
         z_peri_split=Z_PERI_SPLIT * 1e-3,
@@ -677,9 +737,24 @@ def write_outputs(d, outdir, name, res):
         f.write("\n")
 
 
+def appendage_landmarks(geo):
+    """Per appendage (m): `ostium` 3 mm beyond the base point along the axis (the plane that
+    separates the lobe from the atrial body), `axis`, `radius` of a cylinder containing the lobe,
+    `tip`."""
+    out = {}
+    for name, a in geo["appendages"].items():
+        cav = APPENDAGES[name]["cav"]
+        base, d, c = (np.asarray(a[k], float) for k in ("base", "axis", "centre"))
+        out[name] = dict(atrium=a["atrium"], ostium=[float(x) * 1e-3 for x in base + 3.0 * d],
+                         axis=[float(x) for x in d],
+                         radius=(max(cav[1], cav[2]) + T_ATRIA + 2.0) * 1e-3,
+                         tip=[float(x) * 1e-3 for x in c + d * (cav[0] + T_ATRIA)])
+    return out
+
+
 def sinus_node(geo):
-    """Junction of the RA appendage region and the SVC: on the RA mid-wall, anterolateral to the
-    SVC ostium (paper: loewe16e)."""
+    """Junction of the RA appendage and the SVC: on the RA mid-wall, anterolateral to the SVC
+    ostium, halfway (about 14 mm each) between the SVC ostium and the RAA ostium (paper: loewe16e)."""
     ra_c = geo["ra_c"]
     s = tuple(a + T_ATRIA / 2 for a in RA_IN)
     u = np.array(CAVAE["SVC"][0], float)

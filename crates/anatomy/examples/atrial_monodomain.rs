@@ -7,8 +7,10 @@
 //! in the discretisation. Prints RMS / max / mean of t_eik - t_mono over the nodes activated in
 //! both, nodes activated in one only, and the wall time of each.
 //!
-//! `cargo run -p anatomy --release --example atrial_monodomain -- [MESH.msh] [EP levels] [case] [dt ms]`
-//! (defaults: heart_default.msh, 1, Control, 0.02).
+//! `cargo run -p anatomy --release --example atrial_monodomain -- [MESH.msh] [EP levels] [cases] [dt ms]`
+//! (defaults: heart_default.msh, 1, `Control,PVI+AL+BL`, 0.02). The strands of the tuning have the
+//! mean extent of the atrial EP tets along their fibre as their cell size (the extent of a Kuhn
+//! tetrahedron of the strand along its axis is its cube size).
 
 use anatomy::Heart;
 use anatomy::atrial_fibres::Bundle;
@@ -24,7 +26,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| anatomy::meshes_dir().join("heart_default.msh"));
     let levels: u32 = args.get(2).map_or(Ok(1), |s| s.parse())?;
-    let case = ActivationCase::parse(args.get(3).map_or("Control", |s| s.as_str()))?;
+    let cases: Vec<ActivationCase> = args
+        .get(3)
+        .map_or("Control,PVI+AL+BL", |s| s.as_str())
+        .split(',')
+        .map(ActivationCase::parse)
+        .collect::<Result<_, _>>()?;
     let dt: f64 = args.get(4).map_or(Ok(0.02), |s| s.parse())?;
     let h = Heart::load(&path)?;
     let w = WholeHeartActivation::new(
@@ -34,22 +41,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         },
     )?;
-    let t = Instant::now();
-    let eik = w.run(&case)?;
-    let t_eik = t.elapsed().as_secs_f64();
     let a = &w.atrial;
     let sub = &a.sub;
-    // mean edge length of the atrial EP tets
-    let mut le = 0.0;
-    for t in &sub.mesh.tets {
-        for (i, j) in [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)] {
-            le += anatomy::vec3::dist(sub.mesh.nodes[t[i] as usize], sub.mesh.nodes[t[j] as usize]);
-        }
+    // mean extent of the atrial EP tets along their fibre
+    let mut ext = 0.0;
+    for (t, f) in sub.mesh.tets.iter().zip(&a.frames) {
+        let p: Vec<f64> = t
+            .iter()
+            .map(|&i| anatomy::vec3::dot(sub.mesh.nodes[i as usize], f[0]))
+            .collect();
+        ext += p.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+            - p.iter().cloned().fold(f64::INFINITY, f64::min);
     }
-    let dx = le / (6.0 * sub.mesh.n_tets() as f64);
+    let dx = ext / sub.mesh.n_tets() as f64;
     println!(
-        "{} on {} level(s): atria {} nodes, {} tets, mean edge {:.2} mm; eikonal (whole heart, this case) {t_eik:.2} s",
-        case.name(),
+        "{} level(s): atria {} nodes, {} tets, mean extent along the fibre {:.2} mm",
         levels,
         sub.mesh.n_nodes(),
         sub.mesh.n_tets(),
@@ -79,92 +85,97 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let sig = |vt: f64| sigma_of.iter().find(|p| p.0 == vt).unwrap().1;
     let t_tune = t.elapsed().as_secs_f64();
-    // atrial mesh with fibres and one region per bundle (+ scar)
-    let blocked = w.lesions_mask(&case.lesions);
-    let mut mesh = sub.mesh.clone();
-    let tag = |b: Bundle| 1 + Bundle::ALL.iter().position(|&x| x == b).unwrap() as i32;
-    const SCAR: i32 = 9;
-    for e in 0..mesh.n_tets() {
-        mesh.regions[e] = if blocked[sub.tet_global[e]] {
-            SCAR
-        } else {
-            tag(a.bundle[e])
-        };
-    }
-    mesh.fibres = Some(fem::FibreFrame {
-        f0: a.frames.iter().map(|f| f[0]).collect(),
-        s0: a.frames.iter().map(|f| f[1]).collect(),
-        n0: a.frames.iter().map(|f| f[2]).collect(),
-    });
-    let mut regions: Vec<RegionEp> = Bundle::ALL
-        .iter()
-        .map(|&b| {
-            let [f, tr] = v.of(b);
-            RegionEp {
-                tag: tag(b),
-                sigma: [sig(f), sig(tr), sig(tr)],
-                cell_model: "courtemanche".into(),
-            }
-        })
-        .collect();
-    regions.push(RegionEp {
-        tag: SCAR,
-        sigma: ep::monodomain::paper::SCAR,
-        cell_model: "courtemanche".into(),
-    });
-    let stim: Vec<usize> = w.atrial_sources.iter().map(|s| s.0).collect();
-    let cfg = MonodomainConfig {
-        dt_ms: dt,
-        stimuli: vec![Stimulus {
-            shape: StimShape::Nodes(stim),
-            start_ms: 0.0,
-            duration_ms: 2.0,
-            current: -60.0,
-        }],
-        mass: MassKind::Consistent,
-        solver: DiffusionSolver::Cholesky,
-        ..MonodomainConfig::paper(regions, vec![])
-    };
-    let t = Instant::now();
-    let mut m = Monodomain::new(&mesh, cfg)?;
-    let t_end = 1.6 * eik.summary.atria_last * 1e3 + 20.0;
-    while m.time_ms() < t_end {
-        m.advance_to((m.time_ms() + 10.0).min(t_end))?;
-    }
-    let t_mono = t.elapsed().as_secs_f64();
-    let lat = m.activation_times();
-    let (mut n, mut s1, mut s2, mut mx, mut only_e, mut only_m) = (0.0, 0.0, 0.0, 0.0f64, 0, 0);
-    let mut last_m: f64 = 0.0;
-    for (&g, &tm) in sub.node_global.iter().zip(lat) {
-        let te = eik.ep_node_times[g as usize] * 1e3;
-        match (te.is_finite(), tm.is_finite()) {
-            (true, true) => {
-                let d = te - tm;
-                n += 1.0;
-                s1 += d;
-                s2 += d * d;
-                mx = mx.max(d.abs());
-                last_m = last_m.max(tm);
-            }
-            (true, false) => only_e += 1,
-            (false, true) => only_m += 1,
-            _ => {}
+    for case in &cases {
+        let t = Instant::now();
+        let eik = w.run(case)?;
+        let t_eik = t.elapsed().as_secs_f64();
+        // atrial mesh with fibres and one region per bundle (+ scar)
+        let blocked = w.lesions_mask(&case.lesions);
+        let mut mesh = sub.mesh.clone();
+        let tag = |b: Bundle| 1 + Bundle::ALL.iter().position(|&x| x == b).unwrap() as i32;
+        const SCAR: i32 = 9;
+        for e in 0..mesh.n_tets() {
+            mesh.regions[e] = if blocked[sub.tet_global[e]] {
+                SCAR
+            } else {
+                tag(a.bundle[e])
+            };
         }
+        mesh.fibres = Some(fem::FibreFrame {
+            f0: a.frames.iter().map(|f| f[0]).collect(),
+            s0: a.frames.iter().map(|f| f[1]).collect(),
+            n0: a.frames.iter().map(|f| f[2]).collect(),
+        });
+        let mut regions: Vec<RegionEp> = Bundle::ALL
+            .iter()
+            .map(|&b| {
+                let [f, tr] = v.of(b);
+                RegionEp {
+                    tag: tag(b),
+                    sigma: [sig(f), sig(tr), sig(tr)],
+                    cell_model: "courtemanche".into(),
+                }
+            })
+            .collect();
+        regions.push(RegionEp {
+            tag: SCAR,
+            sigma: ep::monodomain::paper::SCAR,
+            cell_model: "courtemanche".into(),
+        });
+        let stim: Vec<usize> = w.atrial_sources.iter().map(|s| s.0).collect();
+        let cfg = MonodomainConfig {
+            dt_ms: dt,
+            stimuli: vec![Stimulus {
+                shape: StimShape::Nodes(stim),
+                start_ms: 0.0,
+                duration_ms: 2.0,
+                current: -60.0,
+            }],
+            mass: MassKind::Consistent,
+            solver: DiffusionSolver::Cholesky,
+            ..MonodomainConfig::paper(regions, vec![])
+        };
+        let t = Instant::now();
+        let mut m = Monodomain::new(&mesh, cfg)?;
+        let t_end = 1.6 * eik.summary.atria_last * 1e3 + 20.0;
+        while m.time_ms() < t_end {
+            m.advance_to((m.time_ms() + 10.0).min(t_end))?;
+        }
+        let t_mono = t.elapsed().as_secs_f64();
+        let lat = m.activation_times();
+        let (mut n, mut s1, mut s2, mut mx, mut only_e, mut only_m) = (0.0, 0.0, 0.0, 0.0f64, 0, 0);
+        let mut last_m: f64 = 0.0;
+        for (&g, &tm) in sub.node_global.iter().zip(lat) {
+            let te = eik.ep_node_times[g as usize] * 1e3;
+            match (te.is_finite(), tm.is_finite()) {
+                (true, true) => {
+                    let d = te - tm;
+                    n += 1.0;
+                    s1 += d;
+                    s2 += d * d;
+                    mx = mx.max(d.abs());
+                    last_m = last_m.max(tm);
+                }
+                (true, false) => only_e += 1,
+                (false, true) => only_m += 1,
+                _ => {}
+            }
+        }
+        println!(
+            "{}: RMS(t_eik - t_mono) = {:.2} ms, max |.| = {:.2} ms, mean = {:.2} ms over {} nodes; active in the eikonal only {only_e}, in the monodomain only {only_m}; last atrial activation eikonal {:.1} ms, monodomain {:.1} ms",
+            case.name(),
+            (s2 / n).sqrt(),
+            mx,
+            s1 / n,
+            n,
+            eik.summary.atria_last * 1e3,
+            last_m
+        );
+        println!(
+            "wall: eikonal {t_eik:.2} s (whole heart), CV tuning {t_tune:.1} s, monodomain {t_mono:.1} s ({:.0} ms simulated at dt {dt} ms; timings {:?})",
+            t_end,
+            m.timings()
+        );
     }
-    println!(
-        "{}: RMS(t_eik - t_mono) = {:.2} ms, max |.| = {:.2} ms, mean = {:.2} ms over {} nodes; active in the eikonal only {only_e}, in the monodomain only {only_m}; last atrial activation eikonal {:.1} ms, monodomain {:.1} ms",
-        case.name(),
-        (s2 / n).sqrt(),
-        mx,
-        s1 / n,
-        n,
-        eik.summary.atria_last * 1e3,
-        last_m
-    );
-    println!(
-        "wall: eikonal {t_eik:.2} s (whole heart), CV tuning {t_tune:.1} s, monodomain {t_mono:.1} s ({:.0} ms simulated at dt {dt} ms; timings {:?})",
-        t_end,
-        m.timings()
-    );
     Ok(())
 }

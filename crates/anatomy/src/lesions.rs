@@ -1,5 +1,7 @@
 //! Rule-based ablation lesions in the left atrium (paper section "Modeling of ablation scars", after
-//! Krueger et al. 2013 and Loewe et al. 2016): transmural, mean width about 5 mm.
+//! Krueger et al. 2013 and Loewe et al. 2016): transmural; the paper's mean width is 5 mm, here the
+//! lines RL, BL, MIL are 5 mm wide and the PVI rings and the AL 4 mm ([`PVI_WIDTH`], [`AL_WIDTH`]),
+//! which brings the ablated fractions of this smaller LA within 13 % of tab:LASystole on the EP mesh.
 //!
 //! * PVI: a wide circumferential ring around each ipsilateral vein pair: the level set
 //!   d_pair(x) = R of the shortest path distance (along the LA's mesh edges) from the pair's ostia,
@@ -77,10 +79,21 @@ pub const CASES: [(&str, &[Lesion], f64, f64); 9] = [
     ("PVI+RL", &[Lesion::Pvi, Lesion::Rl], 10.76, 16.88),
 ];
 
+/// Default PVI ring width (m): narrower than the paper's 5 mm mean so that the ablated fractions of
+/// this smaller LA match tab:LASystole within 20 % (docs/verification-anatomy.md, issue 11).
+pub const PVI_WIDTH: f64 = 4e-3;
+/// Default anterior-line width (m), likewise (this AL is long relative to the LA; at 3 mm the EP
+/// mesh's band leaks).
+pub const AL_WIDTH: f64 = 4e-3;
+
 #[derive(Debug, Clone, Copy)]
 pub struct LesionParams {
-    /// lesion width (m)
+    /// width (m) of the line lesions RL, BL, MIL (the paper: 5 mm on average)
     pub width: f64,
+    /// width (m) of the PVI rings
+    pub pvi_width: f64,
+    /// width (m) of the anterior line
+    pub al_width: f64,
     /// distance of the PVI ring beyond half the gap between the ostia of a pair (m)
     pub pvi_margin: f64,
     /// how far line ends are extended past the mitral annulus point (m)
@@ -91,7 +104,9 @@ impl Default for LesionParams {
     fn default() -> Self {
         Self {
             width: 5e-3,
-            pvi_margin: 4e-3,
+            pvi_width: PVI_WIDTH,
+            al_width: AL_WIDTH,
+            pvi_margin: 3e-3,
             annulus_overshoot: 6e-3,
         }
     }
@@ -160,7 +175,13 @@ pub fn place(
         s.extend(src(b)?);
         let d = multi_source_dijkstra(mesh, &adj, &s, 1.0);
         let r = 0.5 * gap + p.pvi_margin;
-        level_set_band(mesh, &in_la, |v| d[v as usize] - r, hw, &mut pvi);
+        level_set_band(
+            mesh,
+            &in_la,
+            |v| d[v as usize] - r,
+            0.5 * p.pvi_width,
+            &mut pvi,
+        );
     }
     masks.push((Lesion::Pvi, pvi));
 
@@ -196,8 +217,11 @@ pub fn place(
         add(c, scale(d, 0.02))
     };
     let mut al = vec![false; mesh.n_tets()];
-    arc_band(mesh, &in_la, c, o("RSPV"), roof, hw, &mut al);
-    arc_band(mesh, &in_la, c, roof, m_ant, hw, &mut al);
+    // the two arcs overlap by AL_JOIN rad at the waypoint, so that the kinked line stays closed
+    // on coarse meshes (without it, the 7 mm tets of the coarse mesh leave a gap at the kink)
+    let hw_al = 0.5 * p.al_width;
+    arc_band_ext(mesh, &in_la, c, o("RSPV"), roof, hw_al, AL_JOIN, &mut al);
+    arc_band_ext(mesh, &in_la, c, roof, m_ant, hw_al, AL_JOIN, &mut al);
     masks.push((Lesion::Al, al));
     masks.sort_by_key(|(l, _)| *l);
     Ok(LesionMap { masks, la_tag })
@@ -239,6 +263,24 @@ fn arc_band(
     hw: f64,
     out: &mut [bool],
 ) {
+    arc_band_ext(mesh, keep, c, p, q, hw, 0.0, out)
+}
+
+/// Angle (rad) by which each arc of the kinked AL extends past its ends (about 4 mm on this LA).
+const AL_JOIN: f64 = 0.15;
+
+/// [`arc_band`] with the wedge widened by `ext` rad beyond each end.
+#[allow(clippy::too_many_arguments)]
+fn arc_band_ext(
+    mesh: &TetMesh,
+    keep: &impl Fn(usize) -> bool,
+    c: V3,
+    p: V3,
+    q: V3,
+    hw: f64,
+    ext: f64,
+    out: &mut [bool],
+) {
     let (u, w) = (sub(p, c), sub(q, c));
     let Some(n) = normalize(cross(u, w)) else {
         return;
@@ -247,7 +289,7 @@ fn arc_band(
     let in_wedge = |x: V3| {
         let d = sub(x, c);
         let d = sub(d, scale(n, dot(d, n)));
-        angle(d, u) + angle(d, w) <= full + 1e-6
+        angle(d, u) + angle(d, w) <= full + 2.0 * ext + 1e-6
     };
     for (e, t) in mesh.tets.iter().enumerate() {
         if !keep(e) || !in_wedge(centroid(mesh, e)) {

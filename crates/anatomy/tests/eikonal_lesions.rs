@@ -151,15 +151,20 @@ fn arc_middle(h: &Heart, c: V3, p: V3, q: V3) -> (V3, V3) {
     let (u, w) = (normalize(sub(p, c)).unwrap(), normalize(sub(q, c)).unwrap());
     let d = normalize(add(u, w)).unwrap();
     let n = normalize(cross(u, w)).unwrap();
-    // LA node closest to the ray c + s d
+    // LA node closest to the ray c + s d, s > 0 (not to its backward extension, which meets the
+    // opposite wall)
+    let off_ray = |x: V3| {
+        let r = sub(x, c);
+        if dot(r, d) <= 0.0 {
+            f64::INFINITY
+        } else {
+            anatomy::vec3::norm(sub(r, scale(d, dot(r, d))))
+        }
+    };
     let best = la_nodes(h)
         .into_iter()
         .map(|v| h.mesh.nodes[v as usize])
-        .min_by(|a, b| {
-            let ra = sub(sub(*a, c), scale(d, dot(sub(*a, c), d)));
-            let rb = sub(sub(*b, c), scale(d, dot(sub(*b, c), d)));
-            anatomy::vec3::norm(ra).total_cmp(&anatomy::vec3::norm(rb))
-        })
+        .min_by(|a, b| off_ray(*a).total_cmp(&off_ray(*b)))
         .unwrap();
     (best, n)
 }
