@@ -176,19 +176,41 @@ pub struct PvPoint {
 /// EDPVR: inflate `solid` (from its current state, normally the unloaded reference at rest) with
 /// all cavities together along p(s) = s p_end, recording each of `n` equal increments.
 pub fn edpvr(solid: &mut HeartSolid, p_end: &[f64], n: usize) -> Result<Vec<PvPoint>> {
+    if p_end.len() != solid.n_cavities() {
+        return Err(HeartError::Invalid {
+            file: solid.body.file.display().to_string(),
+            msg: format!(
+                "EDPVR: {} end pressures for {} cavities",
+                p_end.len(),
+                solid.n_cavities()
+            ),
+        });
+    }
+    edpvr_problem(&mut solid.problem, p_end, n)
+}
+
+/// [`edpvr`] for any problem whose pressure surfaces are the cavities.
+pub fn edpvr_problem(prob: &mut MechanicsProblem, p_end: &[f64], n: usize) -> Result<Vec<PvPoint>> {
+    let vols = |p: &MechanicsProblem| (0..p_end.len()).map(|k| p.cavity_volume(k)).collect();
     let mut out = vec![PvPoint {
         fraction: 0.0,
         pressures: vec![0.0; p_end.len()],
-        volumes: solid.volumes(),
+        volumes: vols(prob),
     }];
     for i in 1..=n {
         let s = i as f64 / n as f64;
         let p: Vec<f64> = p_end.iter().map(|v| v * s).collect();
-        solid.inflate(&p, 1)?;
+        prob.solve_static(
+            &Loads {
+                pressures: p.clone(),
+                activation: Activation::None,
+            },
+            1,
+        )?;
         out.push(PvPoint {
             fraction: s,
             pressures: p,
-            volumes: solid.volumes(),
+            volumes: vols(prob),
         });
     }
     Ok(out)

@@ -53,3 +53,48 @@ fn unload_then_inflate_returns_to_the_input_geometry() {
         "the unloaded reference differs from the input"
     );
 }
+
+/// EDPVR of four cavities: volumes grow with the pressure in every increment, and the last point
+/// equals an independent static solve straight to the end pressures (the hyperelastic static
+/// solution does not depend on the load path).
+#[test]
+fn edpvr_is_monotone_and_path_independent() {
+    let p = [8.0 * MMHG, 4.0 * MMHG, 8.0 * MMHG, 4.0 * MMHG];
+    let mut prob = common::problem();
+    let pts = heart::unload::edpvr_problem(&mut prob, &p, 8).unwrap();
+    assert_eq!(pts.len(), 9);
+    for w in pts.windows(2) {
+        for k in 0..4 {
+            assert!(
+                w[1].volumes[k] > w[0].volumes[k],
+                "cavity {k} at {}",
+                w[1].fraction
+            );
+        }
+    }
+    let mut direct = common::problem();
+    direct
+        .solve_static(
+            &Loads {
+                pressures: p.to_vec(),
+                activation: Activation::None,
+            },
+            1,
+        )
+        .unwrap();
+    for k in 0..4 {
+        let (a, b) = (pts[8].volumes[k], direct.cavity_volume(k));
+        assert!((a - b).abs() < 1e-9 * b, "cavity {k}: {a:e} vs {b:e}");
+    }
+    let csv = heart::unload::edpvr_csv(
+        &[
+            heart::Chamber::LV,
+            heart::Chamber::RV,
+            heart::Chamber::LA,
+            heart::Chamber::RA,
+        ],
+        &pts,
+    );
+    assert!(csv.starts_with("fraction,p_LV_mmHg,p_RV_mmHg,p_LA_mmHg,p_RA_mmHg,V_LV_mL"));
+    assert_eq!(csv.lines().count(), 10);
+}
