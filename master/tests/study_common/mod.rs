@@ -14,17 +14,13 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
-/// Build (release) and package the FMU crates into target/fmu, once per test binary.
+/// Build (release) and package the FMU crates into target/fmu, once per test binary: all of them,
+/// as tests/tests/cosim_common does, so that both share one cargo build (same feature set).
 pub fn fmus() {
     static DONE: OnceLock<Result<(), String>> = OnceLock::new();
     DONE.get_or_init(|| {
-        master::package::package_workspace(
-            &root(),
-            &root().join("target").join("fmu"),
-            false,
-            &["fmu-heart3d".into(), "fmu-circulation".into()],
-        )
-        .map(|_| ())
+        master::package::package_workspace(&root(), &root().join("target").join("fmu"), false, &[])
+            .map(|_| ())
     })
     .clone()
     .expect("building and packaging the FMUs");
