@@ -122,7 +122,7 @@ def main():
 
     t0, c0 = time.perf_counter(), time.process_time()
     s, ds_ = 0.0, 1.0 / a.steps
-    its, steps, failed, failed_its, hist = 0, 0, 0, 0, []
+    its, steps, failed, failed_its, hist, reasons = 0, 0, 0, 0, [], []
     while s < 1.0 - 1e-12:
         st = min(s + ds_, 1.0)
         saved = u.x.array.copy()
@@ -143,11 +143,13 @@ def main():
         else:
             failed += 1
             failed_its += n
+            reasons.append([st, int(reason), int(n)])
             u.x.array[:] = saved
             u.x.scatter_forward()
             ds_ *= 0.5
             if ds_ < 1.0 / 1024:
-                print(json.dumps({"code": "dolfinx", "error": f"stalled at {s}"}))
+                err = f"stalled at {s} (increment, SNES reason, its: {reasons[-3:]})"
+                print(json.dumps({"code": "dolfinx", "error": err}))
                 sys.exit(1)
     wall = time.perf_counter() - t0
     cpu = time.process_time() - c0
@@ -166,6 +168,7 @@ def main():
         "load_steps": steps,
         "failed_steps": failed,
         "failed_iterations": failed_its,
+        "failures": reasons,
         "setup_s": round(t_setup, 3),
         "wall_s": round(wall, 3),
         "solve_cpu_s": round(cpu, 2),
