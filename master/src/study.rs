@@ -2157,7 +2157,35 @@ fn find_edpvr(dir: &Path, found: &mut Vec<PathBuf>) {
     }
 }
 
-/// fig:EDPVR: pressure against every volume column of every case's edpvr*.csv.
+/// The curves (chamber, [(V, p)]) of an EDPVR table: `p_mmHg,V_mL` (one 3D LV) or
+/// `p_<C>_mmHg,...,V_<C>_mL,...` (crates/heart's layout, one pair per chamber).
+pub fn edpvr_curves(t: &Table) -> Vec<(String, Vec<(f64, f64)>)> {
+    let mut out = Vec::new();
+    for (h, v) in t.header.iter().zip(&t.cols) {
+        let Some(rest) = h.strip_prefix('V') else {
+            continue;
+        };
+        let ch = rest
+            .trim_start_matches('_')
+            .trim_end_matches("mL")
+            .trim_end_matches('_');
+        let p = if ch.is_empty() {
+            t.col("p_mmHg")
+        } else {
+            t.col(&format!("p_{ch}_mmHg")).or(t.col("p_mmHg"))
+        };
+        if let Some(p) = p {
+            let name = if ch.is_empty() { "LV" } else { ch };
+            out.push((
+                name.to_string(),
+                v.iter().copied().zip(p.iter().copied()).collect(),
+            ));
+        }
+    }
+    out
+}
+
+/// fig:EDPVR: pressure against volume of every chamber in every case's edpvr*.csv.
 fn plot_edpvr(study: &Study, out: &Path) -> Result<bool, String> {
     let mut series = Vec::new();
     for c in &study.cases {
@@ -2166,15 +2194,8 @@ fn plot_edpvr(study: &Study, out: &Path) -> Result<bool, String> {
         files.sort();
         for f in files {
             let Ok(t) = Table::read(&f) else { continue };
-            let Some(p) = t.col("p_mmHg") else { continue };
-            for (h, v) in t.header.iter().zip(&t.cols) {
-                if h.starts_with('V') {
-                    series.push((
-                        c.name.clone(),
-                        v.iter().copied().zip(p.iter().copied()).collect(),
-                        false,
-                    ));
-                }
+            for (_, pts) in edpvr_curves(&t) {
+                series.push((c.name.clone(), pts, false));
             }
         }
     }
@@ -2282,6 +2303,29 @@ mod tests {
         assert!(Path::new(s["mesh"].as_str().unwrap()).is_absolute());
         assert_eq!(s["output"].as_str(), Some("/study/cases/A/run/lv3d"));
         assert_eq!(s["formulation"].as_str(), Some("P1"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn edpvr_tables_of_both_layouts() {
+        let dir = std::env::temp_dir().join(format!("cosim-study-edpvr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let a = dir.join("a.csv");
+        std::fs::write(&a, "p_mmHg,V_mL\n0,100\n10,120\n").unwrap();
+        let b = dir.join("b.csv");
+        std::fs::write(
+            &b,
+            "fraction,p_LV_mmHg,p_LA_mmHg,V_LV_mL,V_LA_mL\n0,0,0,100,50\n1,8,8,130,70\n",
+        )
+        .unwrap();
+        let ca = edpvr_curves(&Table::read(&a).unwrap());
+        assert_eq!(
+            ca,
+            vec![("LV".to_string(), vec![(100.0, 0.0), (120.0, 10.0)])]
+        );
+        let cb = edpvr_curves(&Table::read(&b).unwrap());
+        assert_eq!(cb.len(), 2);
+        assert_eq!(cb[1], ("LA".to_string(), vec![(50.0, 0.0), (70.0, 8.0)]));
         let _ = std::fs::remove_dir_all(&dir);
     }
 
