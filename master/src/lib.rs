@@ -9,6 +9,7 @@
 //! - [`coupling`]: the coupling algorithm, against a small trait (unit-tested with mock units).
 //! - [`run`]: `cosim run`. [`report`]: `cosim report`. [`convergence`]: `cosim convergence`.
 //!   [`package`]: `cosim package`. [`study`]: `cosim study` (many runs, summary, Slurm).
+//!   [`results`]: the results-folder files that `run` writes and `report` reads.
 
 pub mod convergence;
 pub mod coupling;
@@ -16,6 +17,7 @@ pub mod fmu;
 pub mod model_description;
 pub mod package;
 pub mod report;
+pub mod results;
 pub mod run;
 pub mod safeguards;
 pub mod scene;

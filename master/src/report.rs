@@ -16,154 +16,11 @@
 //!   SV_A = V_A(t_s) - min V_A,     EF_A = SV_A / V_A(t_s)
 //! ```
 
+use crate::results::write_atomic;
+pub use crate::results::{Meta, Table, tidy_time};
 use plotters::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::Path;
-
-/// Run metadata written next to the CSV files.
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
-pub struct Meta {
-    pub scene: String,
-    pub description: Option<String>,
-    pub fmus: Vec<String>,
-    pub step: f64,
-    pub tolerance: Option<f64>,
-    pub start_time: f64,
-    pub end_time: f64,
-    pub cycle_length: Option<f64>,
-    pub atrial_systole_start: f64,
-    pub atrial_systole_window: Option<f64>,
-    pub chambers: Vec<String>,
-    pub heart: Option<String>,
-    pub circulation: Option<String>,
-    pub steps: usize,
-    pub substeps: usize,
-    pub mean_iterations: f64,
-    pub max_residual_ml: f64,
-    pub rollbacks: usize,
-    pub fd_steps: usize,
-    pub wall_s: f64,
-    pub stopped: Option<String>,
-    pub terminated: Option<String>,
-    pub limit_cycle_at: Option<f64>,
-    pub notes: Vec<String>,
-    pub plots: bool,
-}
-
-impl Meta {
-    pub fn from_run(
-        scene: &crate::scene::LoadedScene,
-        s: &crate::run::RunSummary,
-        step: f64,
-        coupling: Option<(Vec<String>, String, String, f64)>,
-        t0: f64,
-    ) -> Self {
-        let sc = &scene.scene;
-        let (chambers, heart, circ, tol) = match coupling {
-            Some((l, h, c, t)) => (l, Some(h), Some(c), Some(t)),
-            None => (vec![], None, None, None),
-        };
-        Meta {
-            scene: scene.path.display().to_string(),
-            description: sc.description.clone(),
-            fmus: sc
-                .fmu
-                .iter()
-                .map(|f| format!("{} = {}", f.name, f.path))
-                .collect(),
-            step,
-            tolerance: tol,
-            start_time: t0,
-            end_time: s.t_end,
-            cycle_length: sc.run.cycle_length,
-            atrial_systole_start: sc.report.atrial_systole_start.unwrap_or(0.0),
-            atrial_systole_window: None,
-            chambers,
-            heart,
-            circulation: circ,
-            steps: s.steps,
-            substeps: s.substeps,
-            mean_iterations: s.mean_iterations,
-            max_residual_ml: s.max_residual,
-            rollbacks: s.rollbacks,
-            fd_steps: s.fd_steps,
-            wall_s: s.wall_s,
-            stopped: s.stopped.as_ref().map(|d| d.to_string()),
-            terminated: s
-                .terminated
-                .as_ref()
-                .map(|(n, t)| format!("{n} ended the run at t = {t} s")),
-            limit_cycle_at: s.limit_cycle_at,
-            notes: s.notes.clone(),
-            plots: sc.report.plots,
-        }
-    }
-
-    pub fn write(&self, path: &Path) -> Result<(), String> {
-        let t = toml::to_string(self).map_err(|e| format!("meta: {e}"))?;
-        std::fs::write(path, t).map_err(|e| format!("{}: {e}", path.display()))
-    }
-
-    pub fn read(path: &Path) -> Result<Self, String> {
-        let t = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        toml::from_str(&t).map_err(|e| format!("{}: {e}", path.display()))
-    }
-}
-
-/// A numeric CSV table (header + columns).
-#[derive(Debug, Clone)]
-pub struct Table {
-    pub header: Vec<String>,
-    pub cols: Vec<Vec<f64>>,
-}
-
-impl Table {
-    pub fn read(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .ok_or_else(|| format!("{}: empty", path.display()))?
-            .split(',')
-            .map(|s| s.trim().trim_matches('"').to_string())
-            .collect();
-        let mut cols = vec![Vec::new(); header.len()];
-        for (ln, l) in lines.enumerate() {
-            if l.trim().is_empty() {
-                continue;
-            }
-            let f: Vec<&str> = l.split(',').collect();
-            if f.len() != header.len() {
-                return Err(format!(
-                    "{}: line {}: {} fields, header has {}",
-                    path.display(),
-                    ln + 2,
-                    f.len(),
-                    header.len()
-                ));
-            }
-            for (c, x) in cols.iter_mut().zip(f) {
-                c.push(
-                    x.trim()
-                        .parse::<f64>()
-                        .map_err(|e| format!("{}: line {}: {x:?}: {e}", path.display(), ln + 2))?,
-                );
-            }
-        }
-        Ok(Table { header, cols })
-    }
-
-    pub fn col(&self, name: &str) -> Option<&[f64]> {
-        self.header
-            .iter()
-            .position(|h| h == name)
-            .map(|i| self.cols[i].as_slice())
-    }
-
-    pub fn rows(&self) -> usize {
-        self.cols.first().map_or(0, |c| c.len())
-    }
-}
 
 /// Indicators of one chamber in one beat.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
@@ -428,7 +285,7 @@ pub fn write_report(dir: &Path) -> Result<(), String> {
         plot_outputs(dir, &ts)?;
         md += "\n## Plots\n\n![outputs](outputs.png)\n";
     }
-    std::fs::write(dir.join("report.md"), md).map_err(|e| format!("{}: {e}", dir.display()))
+    write_atomic(&dir.join("report.md"), md.as_bytes())
 }
 
 const COLORS: [RGBColor; 4] = [
@@ -597,12 +454,6 @@ fn plot_outputs(dir: &Path, ts: &Table) -> Result<(), String> {
         .map_err(perr)?;
     }
     root.present().map_err(perr)
-}
-
-/// A time sum of many steps (3.5999999999999996) printed as the user set it (3.6): rounded to
-/// the nanosecond, far below any communication step.
-pub fn tidy_time(t: f64) -> f64 {
-    (t * 1e9).round() / 1e9
 }
 
 #[cfg(test)]
