@@ -5,7 +5,6 @@ use crate::model::{self as m, Circulation};
 use crate::params::{self as P, PARAMS, Range};
 use fmi2::bytes::{Reader, put_f64s};
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, VarType, Variable};
-use std::sync::OnceLock;
 
 pub const VR_INPUT0: u32 = 100;
 pub const VR_OUTPUT0: u32 = 200;
@@ -89,7 +88,7 @@ pub const OUTPUTS: [(&str, &str, &str); 29] = [
 ];
 
 fn info() -> &'static ModelInfo {
-    static INFO: OnceLock<ModelInfo> = OnceLock::new();
+    static INFO: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
     INFO.get_or_init(|| {
         let mut vars = Vec::new();
         for (i, p) in PARAMS.iter().enumerate() {

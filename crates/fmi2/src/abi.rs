@@ -210,16 +210,21 @@ pub fn uri_to_path(uri: &str) -> Option<PathBuf> {
 
 pub fn model_description_ptr<M: FmuModel>() -> *const c_char {
     // One XML per model type and process; generic statics do not exist, so key by identifier.
+    // Freed at unload (crate::statics), like the model's own ModelInfo.
     use std::collections::HashMap;
-    use std::sync::{Mutex, OnceLock};
-    static CACHE: OnceLock<Mutex<HashMap<String, &'static CStr>>> = OnceLock::new();
+    use std::sync::Mutex;
+    static CACHE: crate::statics::UnloadCell<Mutex<HashMap<String, CString>>> =
+        crate::statics::UnloadCell::new();
     let info = M::info();
-    let map = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut m = map.lock().unwrap_or_else(|e| e.into_inner());
+    let mut m = CACHE
+        .get_or_init(|| Mutex::new(HashMap::new()))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
     let s = m.entry(info.model_identifier.clone()).or_insert_with(|| {
         let xml = catch_unwind(|| crate::xml::model_description(info)).unwrap_or_default();
-        Box::leak(CString::new(xml).unwrap_or_default().into_boxed_c_str())
+        CString::new(xml).unwrap_or_default()
     });
+    // The CString's heap buffer does not move when the map grows.
     s.as_ptr()
 }
 

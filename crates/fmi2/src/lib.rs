@@ -12,6 +12,7 @@
 
 pub mod abi;
 pub mod package;
+pub mod statics;
 pub mod units;
 pub mod variables;
 pub mod xml;
@@ -297,6 +298,17 @@ macro_rules! export_fmu {
             use std::ffi::{c_char, c_int, c_void};
             use $crate::abi as a;
 
+            // Free the library's cached statics when the loader unmaps it (fmpy loads and unloads
+            // the binary per instance; see fmi2::statics).
+            #[cfg(target_os = "linux")]
+            #[used]
+            #[unsafe(link_section = ".fini_array")]
+            static FMI2RS_FREE_STATICS: extern "C" fn() = {
+                extern "C" fn free_statics() {
+                    let _ = std::panic::catch_unwind($crate::statics::free_all);
+                }
+                free_statics
+            };
             #[unsafe(no_mangle)]
             pub extern "C" fn fmi2rs_model_description() -> *const c_char {
                 a::model_description_ptr::<$model>()

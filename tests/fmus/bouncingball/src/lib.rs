@@ -3,7 +3,6 @@
 //! 0.001 s; after each solver step, when h <= 0 and v < 0: h = DBL_MIN, v = -e v, and if then
 //! v < v_min = 0.1 m/s the ball rests (v = 0, g = 0).
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, Variable};
-use std::sync::OnceLock;
 
 include!("../../common.rs");
 
@@ -21,7 +20,7 @@ pub struct BouncingBall {
 impl FmuModel for BouncingBall {
     type State = BouncingBall;
     fn info() -> &'static ModelInfo {
-        static I: OnceLock<ModelInfo> = OnceLock::new();
+        static I: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
         I.get_or_init(|| {
             let h = Variable::output("h", 1, "m", "height");
             let mut v = Variable::output("v", 3, "1", "velocity (m/s)");

@@ -2,7 +2,6 @@
 //! x' = -k x, x(0) = 1, k = 1, explicit Euler with solver step 0.1 (= the communication step of
 //! the reference run), so x_{n+1} = (1 - k dt) x_n.
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, Variable};
-use std::sync::OnceLock;
 
 include!("../../common.rs");
 
@@ -16,7 +15,7 @@ pub struct Dahlquist {
 impl FmuModel for Dahlquist {
     type State = (f64, f64);
     fn info() -> &'static ModelInfo {
-        static I: OnceLock<ModelInfo> = OnceLock::new();
+        static I: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
         I.get_or_init(|| {
             let mut x = Variable::output("x", 1, "1", "the only state");
             x.unit = None;

@@ -2,7 +2,6 @@
 //! byte of `resources/y.txt` (the character 'a', so y = 97), read at fmi2ExitInitializationMode
 //! from the resource location the importer passed to fmi2Instantiate.
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, VarType, Variable};
-use std::sync::OnceLock;
 
 pub struct Resource {
     y: i32,
@@ -12,7 +11,7 @@ pub struct Resource {
 impl FmuModel for Resource {
     type State = i32;
     fn info() -> &'static ModelInfo {
-        static I: OnceLock<ModelInfo> = OnceLock::new();
+        static I: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
         I.get_or_init(|| {
             let y = Variable::discrete_output(
                 "y",

@@ -3,7 +3,6 @@
 //! solver step of 0.2 s with the tolerance (1 + |t|) eps); when it reaches 10 the model ends the
 //! simulation (fmi2Discard with fmi2Terminated), so a run to 10 s stops at t = 9 s.
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, VarType, Variable};
-use std::sync::OnceLock;
 
 include!("../../common.rs");
 
@@ -19,7 +18,7 @@ pub struct Stair {
 impl FmuModel for Stair {
     type State = Stair;
     fn info() -> &'static ModelInfo {
-        static I: OnceLock<ModelInfo> = OnceLock::new();
+        static I: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
         I.get_or_init(|| {
             let c = Variable::discrete_output("counter", 1, VarType::Integer, "counts the seconds");
             let mut m = ModelInfo::new(

@@ -2,7 +2,6 @@
 //! x0' = x1, x1' = mu (1 - x0^2) x1 - x0 (x0 = 2, x1 = 0, mu = 1), explicit Euler with solver
 //! step 0.01 (both states updated from the old values).
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, Variable};
-use std::sync::OnceLock;
 
 include!("../../common.rs");
 
@@ -16,7 +15,7 @@ pub struct VanDerPol {
 impl FmuModel for VanDerPol {
     type State = ([f64; 2], f64);
     fn info() -> &'static ModelInfo {
-        static I: OnceLock<ModelInfo> = OnceLock::new();
+        static I: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
         I.get_or_init(|| {
             let mut x0 = Variable::output("x0", 1, "1", "the first state");
             let mut x1 = Variable::output("x1", 3, "1", "the second state");
