@@ -15,7 +15,6 @@ use crate::heart::{Heart, HeartState};
 use crate::scene::{Chamber, ChamberModel, HeartScene};
 use fmi2::{Context, FmuModel, ModelInfo, StepError, StepOutcome, Variable};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 const VR_P: u32 = 0;
 const VR_V: u32 = 10;
@@ -24,6 +23,8 @@ const VR_E: u32 = 20;
 const VR_AVPD: u32 = 40;
 const VR_SCENE: u32 = 30;
 const VR_T_CYCLE: u32 = 31;
+/// The co-simulation's results folder (issue 16): the 3D chambers write into its `lv3d/`.
+const VR_RESULTS_DIR: u32 = 32;
 /// Chamber parameter vr = VR_CH + 10 i + k, k = E_pass, E_act, V0, t_C, T_C, T_R.
 const VR_CH: u32 = 100;
 const CH_PARAMS: [(&str, &str, &str); 6] = [
@@ -51,7 +52,7 @@ fn set_lumped_param(l: &mut crate::lumped::LumpedChamber, k: usize, x: f64) {
 }
 
 fn info() -> &'static ModelInfo {
-    static INFO: OnceLock<ModelInfo> = OnceLock::new();
+    static INFO: fmi2::statics::UnloadCell<ModelInfo> = fmi2::statics::UnloadCell::new();
     INFO.get_or_init(|| {
         let mut v = Vec::new();
         for (i, c) in Chamber::ALL.iter().enumerate() {
@@ -85,6 +86,7 @@ fn info() -> &'static ModelInfo {
         ));
         v.push(Variable::string_parameter("scene", VR_SCENE, "", "heart scene file (TOML, [heart] table); empty: four lumped chambers"));
         v.push(Variable::fixed_parameter("t_cycle", VR_T_CYCLE, 1.2, "s", "heart cycle length").positive());
+        v.push(Variable::string_parameter("results_dir", VR_RESULTS_DIR, "", "results folder of the run (cosim sets it): a 3D chamber writes its VTU series, EDPVR and timing files into its lv3d/ subfolder; empty: the scene's [heart.LV.solid] output"));
         for (i, c) in Chamber::ALL.iter().enumerate() {
             let d = c.default_lumped();
             for (k, (n, u, desc)) in CH_PARAMS.iter().enumerate() {
@@ -116,6 +118,7 @@ fn info() -> &'static ModelInfo {
 /// The heart FMU model.
 pub struct HeartFmu {
     scene_param: String,
+    results_dir: String,
     resource_dir: Option<PathBuf>,
     /// Parameters set through fmi2SetReal: (vr, value), applied over the scene.
     explicit: Vec<(u32, f64)>,
@@ -173,6 +176,13 @@ impl HeartFmu {
                 set_lumped_param(l, k, x);
             }
         }
+        if !self.results_dir.trim().is_empty() {
+            for c in &mut s.chambers {
+                if let ChamberModel::Solid(spec) = c {
+                    spec.output = Some(Path::new(self.results_dir.trim()).join("lv3d"));
+                }
+            }
+        }
         s.check().map_err(|(k, m)| {
             format!("heart scene (with the FMU parameters set): heart.{k}: {m}")
         })?;
@@ -197,6 +207,7 @@ impl FmuModel for HeartFmu {
     fn instantiate(ctx: &Context) -> Result<Self, String> {
         Ok(HeartFmu {
             scene_param: String::new(),
+            results_dir: String::new(),
             resource_dir: ctx.resource_dir.map(Path::to_path_buf),
             explicit: Vec::new(),
             start_time: 0.0,
@@ -298,12 +309,18 @@ impl FmuModel for HeartFmu {
     fn get_string(&self, vr: u32) -> Result<String, String> {
         if vr == VR_SCENE {
             Ok(self.scene_param.clone())
+        } else if vr == VR_RESULTS_DIR {
+            Ok(self.results_dir.clone())
         } else {
             Err(format!("no String variable with value reference {vr}"))
         }
     }
 
     fn set_string(&mut self, vr: u32, value: &str) -> Result<(), String> {
+        if vr == VR_RESULTS_DIR {
+            self.results_dir = value.to_string();
+            return Ok(());
+        }
         if vr != VR_SCENE {
             return Err(format!("no String variable with value reference {vr}"));
         }
