@@ -195,15 +195,18 @@ fn plot(path: &Path, rows: &[ConvRow]) -> Result<(), Box<dyn std::error::Error>>
             ("sans-serif", 20),
         )
         .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
+        .x_label_area_size(50)
+        .y_label_area_size(85)
         .build_cartesian_2d(
             (x0 / 1.5..x1 * 1.5).log_scale(),
             (y0 / 3.0..y1 * 3.0).log_scale(),
         )?;
+    // Round tick labels (plotters prints 0.30000000000000004 and 9.99999999999e-5 on log axes).
     ch.configure_mesh()
         .x_desc("wall time (s)")
         .y_desc("max SV error (%)")
+        .x_label_formatter(&|x| crate::report::tick_label(*x))
+        .y_label_formatter(&|y| crate::report::tick_label(*y))
         .draw()?;
     for (sw, col) in [("step", RED), ("tolerance", BLUE)] {
         let p = pts(sw);

@@ -10,6 +10,7 @@
 //! - [`run`]: `cosim run`. [`report`]: `cosim report`. [`convergence`]: `cosim convergence`.
 //!   [`package`]: `cosim package`. [`study`]: `cosim study` (many runs, summary, Slurm).
 //!   [`results`]: the results-folder files that `run` writes and `report` reads.
+//!   [`signals`]: Ctrl-C and SIGTERM.
 
 pub mod convergence;
 pub mod coupling;
@@ -21,4 +22,5 @@ pub mod results;
 pub mod run;
 pub mod safeguards;
 pub mod scene;
+pub mod signals;
 pub mod study;

@@ -142,6 +142,8 @@ fn package_missing_fmus(s: &LoadedScene) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
+    // Before any thread exists (see master::signals).
+    master::signals::install();
     match real_main() {
         Ok(c) => c,
         Err(e) => {
@@ -182,7 +184,7 @@ fn real_main() -> Result<ExitCode, String> {
             let r = run::run_scene(&s, &opts)?;
             println!(
                 "{}: {} steps to t = {} s in {:.3} s wall; mean {:.2} tries/step, max residual {:.2e} mL; results in {}",
-                scene.display(),
+                s.path.display(),
                 r.steps,
                 report::tidy_time(r.t_end),
                 r.wall_s,
@@ -198,7 +200,8 @@ fn real_main() -> Result<ExitCode, String> {
             }
             if let Some(d) = &r.stopped {
                 eprintln!("stopped: {d} (see {}/diagnosis.txt)", r.out_dir.display());
-                return Ok(ExitCode::from(2));
+                // 128 + signal, as a shell reports a process ended by it.
+                return Ok(ExitCode::from(r.signal.map_or(2, |s| (128 + s) as u8)));
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -107,16 +107,15 @@ pub fn folder_metrics(dir: &Path) -> Result<(Meta, ChamberMetrics), String> {
     let meta = Meta::read(&dir.join("meta.toml"))?;
     let ts = Table::read(&dir.join("timeseries.csv"))?;
     let mut res = Vec::new();
-    if let (Some(period), Some(heart)) = (meta.cycle_length, &meta.heart) {
+    if let Some(period) = meta.cycle_length {
         let t = ts.col("time").ok_or("timeseries.csv has no time column")?;
         let a_win = meta.atrial_systole_window.unwrap_or(period / 3.0);
-        for c in &meta.chambers {
-            let (Some(p), Some(v)) = (ts.col(&format!("p_{c}")), ts.col(&format!("{heart}.V_{c}")))
-            else {
+        for c in &meta.metric_chambers() {
+            let (Some(p), Some(v)) = (ts.col(&c.pressure), ts.col(&c.volume)) else {
                 continue;
             };
             res.push((
-                c.clone(),
+                c.name.clone(),
                 beat_metrics(
                     t,
                     p,
@@ -260,7 +259,7 @@ pub fn write_report(dir: &Path) -> Result<(), String> {
                 fmt(m.p_min)
             );
         }
-        if c.ends_with('A') {
+        if meta.atria.contains(c) {
             md += &format!(
                 "\nAtrial systole of the {c} (stimulus at beat start + {} s to the volume minimum):\n\n| beat | V at stimulus (mL) | V min (mL) | t of min in beat (s) | SV (mL) | EF (%) |\n| --- | --- | --- | --- | --- | --- |\n",
                 meta.atrial_systole_start
@@ -278,11 +277,11 @@ pub fn write_report(dir: &Path) -> Result<(), String> {
             }
         }
     }
-    if meta.plots && !meta.chambers.is_empty() && meta.heart.is_some() {
+    if meta.plots && !meta.metric_chambers().is_empty() && meta.heart.is_some() {
         plot_folder(dir, &meta, &ts)?;
         md += "\n## Plots\n\n![pressures](pressures.png)\n\n![volumes](volumes.png)\n\n![PV loops](pv_loops.png)\n";
     } else if meta.plots && meta.heart.is_none() {
-        plot_outputs(dir, &ts)?;
+        plot_outputs(dir, &meta, &ts)?;
         md += "\n## Plots\n\n![outputs](outputs.png)\n";
     }
     write_atomic(&dir.join("report.md"), md.as_bytes())
@@ -306,6 +305,38 @@ fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// An axis tick as a person writes it: at most 3 significant digits, no floating-point noise
+/// (0.30000000000000004 -> "0.3", 9.99999999999e-5 -> "1e-4", 1500 -> "1500", 2.5e-7 -> "2.5e-7").
+pub fn tick_label(x: f64) -> String {
+    if !x.is_finite() {
+        return format!("{x}");
+    }
+    if x == 0.0 {
+        return "0".into();
+    }
+    let trim = |s: String| -> String {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
+    let mut e = x.abs().log10().floor() as i32;
+    let mut m = x / 10f64.powi(e);
+    // Round the mantissa to 3 digits; 9.995 rounds up into the next decade.
+    m = (m * 100.0).round() / 100.0;
+    if m.abs() >= 10.0 {
+        m /= 10.0;
+        e += 1;
+    }
+    if (-3..=5).contains(&e) {
+        let v = m * 10f64.powi(e);
+        trim(format!("{v:.*}", (2 - e).max(0) as usize))
+    } else {
+        format!("{}e{e}", trim(format!("{m:.2}")))
+    }
+}
+
 fn perr<E: std::fmt::Display>(e: E) -> String {
     format!("plot: {e}")
 }
@@ -324,14 +355,16 @@ fn traces(
     let (y0, y1) = range(series.iter().flat_map(|s| s.1.iter().copied()));
     let mut ch = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(perr)?;
     ch.configure_mesh()
         .x_desc("t (s)")
         .y_desc(ylabel)
+        .x_label_formatter(&|x| tick_label(*x))
+        .y_label_formatter(&|y| tick_label(*y))
         .draw()
         .map_err(perr)?;
     for (k, (name, y)) in series.iter().enumerate() {
@@ -353,14 +386,13 @@ fn traces(
 }
 
 fn plot_folder(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
-    let heart = meta.heart.as_deref().unwrap_or("heart");
     let t = ts.col("time").ok_or("no time column")?;
     let mut ps = Vec::new();
     let mut vs = Vec::new();
-    for c in &meta.chambers {
-        if let (Some(p), Some(v)) = (ts.col(&format!("p_{c}")), ts.col(&format!("{heart}.V_{c}"))) {
-            ps.push((c.clone(), p));
-            vs.push((c.clone(), v));
+    for c in &meta.metric_chambers() {
+        if let (Some(p), Some(v)) = (ts.col(&c.pressure), ts.col(&c.volume)) {
+            ps.push((c.name.clone(), p));
+            vs.push((c.name.clone(), v));
         }
     }
     traces(
@@ -391,14 +423,16 @@ fn plot_folder(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
         let (y0, y1) = range(p.iter().copied());
         let mut ch = ChartBuilder::on(&panels[k])
             .caption(format!("{c} PV loop"), ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(50)
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(perr)?;
         ch.configure_mesh()
             .x_desc("V (mL)")
             .y_desc("p (mmHg)")
+            .x_label_formatter(&|x| tick_label(*x))
+            .y_label_formatter(&|y| tick_label(*y))
             .draw()
             .map_err(perr)?;
         let col = COLORS[k % 4];
@@ -420,7 +454,7 @@ fn plot_folder(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
 }
 
 /// Uncoupled runs: every recorded column against time, one panel each (at most 8).
-fn plot_outputs(dir: &Path, ts: &Table) -> Result<(), String> {
+fn plot_outputs(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
     let t = ts.col("time").ok_or("no time column")?;
     let names: Vec<&String> = ts
         .header
@@ -432,7 +466,7 @@ fn plot_outputs(dir: &Path, ts: &Table) -> Result<(), String> {
         return Ok(());
     }
     let out_path = dir.join("outputs.png");
-    let root = BitMapBackend::new(&out_path, (1000, 250 * names.len() as u32)).into_drawing_area();
+    let root = BitMapBackend::new(&out_path, (1000, 260 * names.len() as u32)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
     let panels = root.split_evenly((names.len(), 1));
     for (k, n) in names.iter().enumerate() {
@@ -441,12 +475,23 @@ fn plot_outputs(dir: &Path, ts: &Table) -> Result<(), String> {
         let (y0, y1) = range(y.iter().copied());
         let mut ch = ChartBuilder::on(&panels[k])
             .caption(n.as_str(), ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
+            .margin(10)
+            .x_label_area_size(45)
+            .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(perr)?;
-        ch.configure_mesh().draw().map_err(perr)?;
+        let unit = meta
+            .units
+            .get(n.as_str())
+            .map(String::as_str)
+            .unwrap_or("1");
+        ch.configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(format!("{} ({unit})", n.rsplit('.').next().unwrap_or(n)))
+            .x_label_formatter(&|x| tick_label(*x))
+            .y_label_formatter(&|y| tick_label(*y))
+            .draw()
+            .map_err(perr)?;
         ch.draw_series(LineSeries::new(
             t.iter().copied().zip(y.iter().copied()),
             COLORS[k % 4].stroke_width(2),
@@ -459,6 +504,27 @@ fn plot_outputs(dir: &Path, ts: &Table) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The tick labels the issue quotes, and the usual ones, as a person writes them.
+    #[test]
+    fn tick_labels_are_round() {
+        for (x, want) in [
+            (0.30000000000000004, "0.3"),
+            (9.99999999999e-5, "1e-4"),
+            (1e-7, "1e-7"),
+            (2.5e-7, "2.5e-7"),
+            (0.001, "0.001"),
+            (120.0, "120"),
+            (-35.5, "-35.5"),
+            (1500.0, "1500"),
+            (0.0, "0"),
+            (1.2345678, "1.23"),
+            (3e6, "3e6"),
+            (0.09999999999999999, "0.1"),
+        ] {
+            assert_eq!(tick_label(x), want, "tick of {x}");
+        }
+    }
 
     /// A synthetic beat with known extremes: V = 100 - 50 sin^2(pi t / T) has EDV 100, ESV 50,
     /// EF 50 %; an atrial trace V = 60 - 20 sin(pi t / 0.2) on [0, 0.2] has its minimum 40 at 0.1 s.

@@ -5,7 +5,10 @@
 //! Crash safety (issue 14): a CSV row reaches the file in one `write(2)` of whole rows
 //! ([`CsvFile`] buffers complete rows only), and the small files are written to a temporary file
 //! and renamed over the target ([`write_atomic`]), so a kill at any instant leaves whole rows and
-//! either the old or the new `meta.toml`/`report.md`, never half of one.
+//! either the old or the new `meta.toml`/`report.md`, never half of one. Both writers hold
+//! `crate::signals::write_guard` while writing, so a second Ctrl-C cannot cut a row either.
+//! [`Table::read`] skips an unterminated last line (only a SIGKILL during a multi-page write
+//! could leave one).
 
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -39,9 +42,46 @@ pub struct Meta {
     pub limit_cycle_at: Option<f64>,
     pub notes: Vec<String>,
     pub plots: bool,
+    /// The chambers of the per-beat metrics and their columns (scene `report.chambers`, by
+    /// default one per coupled pair).
+    #[serde(default)]
+    pub metrics: Vec<MetricChamber>,
+    /// Chambers that also get the atrial-systole table (scene `report.atria`).
+    #[serde(default)]
+    pub atria: Vec<String>,
+    /// Unit of each recorded column (from the model descriptions), for the plot axes.
+    #[serde(default)]
+    pub units: std::collections::BTreeMap<String, String>,
+}
+
+/// A chamber of the cardiac metrics: its name and the timeseries columns of its pressure (mmHg)
+/// and volume (mL).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MetricChamber {
+    pub name: String,
+    pub pressure: String,
+    pub volume: String,
 }
 
 impl Meta {
+    /// The metric chambers; folders written before `metrics` existed: `p_<c>` and
+    /// `<heart>.V_<c>` of each coupled chamber.
+    pub fn metric_chambers(&self) -> Vec<MetricChamber> {
+        if !self.metrics.is_empty() {
+            return self.metrics.clone();
+        }
+        let heart = self.heart.as_deref().unwrap_or("heart");
+        self.chambers
+            .iter()
+            .map(|c| MetricChamber {
+                name: c.clone(),
+                pressure: format!("p_{c}"),
+                volume: format!("{heart}.V_{c}"),
+            })
+            .collect()
+    }
+
     pub fn write(&self, path: &Path) -> Result<(), String> {
         let t = toml::to_string(self).map_err(|e| format!("meta: {e}"))?;
         write_atomic(path, t.as_bytes())
@@ -59,6 +99,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     tmp.push(".tmp");
     let tmp = PathBuf::from(tmp);
     let err = |e: std::io::Error| format!("{}: {e}", path.display());
+    // A second Ctrl-C waits for this write (crate::signals), so no `.tmp` is left behind.
+    let _g = crate::signals::write_guard();
     {
         let mut f = std::fs::File::create(&tmp).map_err(err)?;
         f.write_all(bytes).map_err(err)?;
@@ -68,8 +110,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
 }
 
 /// A CSV file written row by row. Rows are collected in memory and handed to the kernel in one
-/// `write_all` of whole rows, so the file on disk ends with a complete line after a kill at any
-/// instant (the kernel completes or skips a regular-file write as a whole).
+/// `write_all` of whole rows (after every communication step), so a kill lands between rows; only
+/// a SIGKILL in the middle of a write of more than a page could cut one, and [`Table::read`]
+/// skips such a last line.
 pub struct CsvFile {
     path: PathBuf,
     file: std::fs::File,
@@ -117,7 +160,10 @@ impl CsvFile {
         if self.buf.is_empty() {
             return Ok(());
         }
-        let r = self.file.write_all(&self.buf);
+        let r = {
+            let _g = crate::signals::write_guard();
+            self.file.write_all(&self.buf)
+        };
         self.buf.clear();
         r.map_err(|e| format!("writing {}: {e}", self.path.display()))
     }
@@ -147,7 +193,14 @@ impl Table {
             .map(|s| s.trim().trim_matches('"').to_string())
             .collect();
         let mut cols = vec![Vec::new(); header.len()];
-        for (ln, l) in lines.enumerate() {
+        // A last line without its newline was cut by a kill during the write: not a row.
+        let lines: Vec<&str> = lines.collect();
+        let whole = if text.ends_with('\n') {
+            lines.len()
+        } else {
+            lines.len().saturating_sub(1)
+        };
+        for (ln, l) in lines.into_iter().take(whole).enumerate() {
             if l.trim().is_empty() {
                 continue;
             }

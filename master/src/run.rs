@@ -67,6 +67,8 @@ pub struct RunSummary {
     /// Time at which the limit-cycle variable became true.
     pub limit_cycle_at: Option<f64>,
     pub notes: Vec<String>,
+    /// The signal (SIGINT, SIGTERM) that stopped the run after a whole step (`stopped` says where).
+    pub signal: Option<i32>,
 }
 
 impl RunSummary {
@@ -107,7 +109,8 @@ impl Plan {
             scene.end_time()
         };
         let n_steps = ((t_end - t0) / step - 1e-9).ceil().max(0.0) as usize;
-        let out_dir = opts.out.clone().unwrap_or_else(|| scene.output_dir());
+        let out_dir =
+            crate::scene::tidy_path(&opts.out.clone().unwrap_or_else(|| scene.output_dir()));
         let record_every = sc
             .record
             .interval
@@ -142,17 +145,17 @@ pub fn run_scene(scene: &LoadedScene, opts: &RunOptions) -> Result<RunSummary, S
     std::fs::create_dir_all(&plan.out_dir)
         .map_err(|e| format!("results folder {}: {e}", plan.out_dir.display()))?;
 
-    let mut members = load::load(scene, opts)?;
+    let mut members = load::load(scene, opts, &plan.out_dir)?;
     let pairing = pair::pair(scene, opts, &members)?;
     let v_heart0 = initialize::initialize(scene, &plan, &mut members, pairing.as_ref())?;
-    let header = write::select_columns(scene, &mut members, pairing.as_ref())?;
+    let columns = write::select_columns(scene, &mut members, pairing.as_ref())?;
     let limit_var = step::limit_variable(scene, &members)?;
-    let rec = write::Recorder::create(&plan.out_dir, &header)?;
+    let rec = write::Recorder::create(&plan.out_dir, &columns.header)?;
     let mut stepper =
         step::Stepper::new(scene, &plan, members, pairing, &v_heart0, limit_var, rec)?;
     stepper.run(opts.progress)?;
     let summary = stepper.finish(wall0)?;
-    write::finish(scene, &plan, &summary, stepper.pairing())?;
+    write::finish(scene, &plan, &summary, stepper.pairing(), &columns.units)?;
     if !opts.no_report {
         crate::report::write_report(&plan.out_dir)?;
     }

@@ -139,6 +139,13 @@ pub struct ReportSection {
     pub atrial_systole_start: Option<f64>,
     #[serde(default = "yes")]
     pub plots: bool,
+    /// Chambers of the per-beat metrics with their pressure and volume columns; default: one per
+    /// coupled pair, `p_<label>` and `<heart>.<output>` (`p_LV` -> LV, `heart.V_LV`).
+    pub chambers: Option<Vec<crate::results::MetricChamber>>,
+    /// Chambers that also get the atrial-systole table (SV and EF from the stimulus to the
+    /// volume minimum).
+    #[serde(default)]
+    pub atria: Vec<String>,
 }
 
 fn yes() -> bool {
@@ -150,6 +157,8 @@ impl Default for ReportSection {
         Self {
             atrial_systole_start: None,
             plots: true,
+            chambers: None,
+            atria: Vec::new(),
         }
     }
 }
@@ -167,6 +176,7 @@ pub const PREDICTOR_VALUES: &str = "\"constant\", \"linear\", \"quadratic\"";
 
 impl LoadedScene {
     pub fn load(path: &Path) -> Result<Self, String> {
+        let path = &tidy_path(path);
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         Self::from_str(&text, path)
     }
@@ -277,6 +287,14 @@ impl LoadedScene {
                 ));
             }
             for (k, v) in &f.parameters {
+                if let toml::Value::Table(t) = v
+                    && let Some(extra) = t.keys().find(|x| x.as_str() != "path")
+                {
+                    return Err(self.err(
+                        &format!("fmu[{i}].parameters.{k}.{extra}"),
+                        "unknown key; a file parameter is { path = \"file\" }",
+                    ));
+                }
                 let ok = match v {
                     toml::Value::Float(_)
                     | toml::Value::Integer(_)
@@ -397,6 +415,54 @@ impl LoadedScene {
                 }
             }
         }
+        let rep = &s.report;
+        if let Some(a) = rep.atrial_systole_start
+            && !(a.is_finite() && a >= 0.0 && r.cycle_length.is_none_or(|c| a < c))
+        {
+            return Err(self.err(
+                "report.atrial_systole_start",
+                format!("must be in [0, run.cycle_length) s, got {a}"),
+            ));
+        }
+        let metric_names: Vec<String> = match (&rep.chambers, &s.coupling) {
+            (Some(ch), _) => {
+                for (i, c) in ch.iter().enumerate() {
+                    for (k, v) in [
+                        ("name", &c.name),
+                        ("pressure", &c.pressure),
+                        ("volume", &c.volume),
+                    ] {
+                        if v.trim().is_empty() {
+                            return Err(
+                                self.err(&format!("report.chambers[{i}].{k}"), "must not be empty")
+                            );
+                        }
+                    }
+                }
+                ch.iter().map(|c| c.name.clone()).collect()
+            }
+            (None, Some(c)) => c
+                .pairs
+                .iter()
+                .map(|p| p.input.strip_prefix("p_").unwrap_or(&p.input).to_string())
+                .collect(),
+            (None, None) => vec![],
+        };
+        for (i, a) in rep.atria.iter().enumerate() {
+            if !metric_names.contains(a) {
+                return Err(self.err(
+                    &format!("report.atria[{i}]"),
+                    format!(
+                        "{a:?} is not a chamber of the metrics; allowed: {}",
+                        metric_names
+                            .iter()
+                            .map(|n| format!("{n:?}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                ));
+            }
+        }
         if r.stop_at_limit_cycle {
             let v = self.limit_cycle_variable();
             let Some((f, _)) = v.split_once('.') else {
@@ -444,9 +510,9 @@ impl LoadedScene {
     pub fn resolve(&self, rel: &str) -> PathBuf {
         let p = Path::new(rel);
         if p.is_absolute() {
-            p.to_path_buf()
+            tidy_path(p)
         } else {
-            self.dir.join(p)
+            tidy_path(&self.dir.join(p))
         }
     }
 
@@ -463,6 +529,43 @@ impl LoadedScene {
             }
         }
     }
+}
+
+/// A path as a person writes it: `.` and `name/..` removed lexically, and relative to the
+/// working directory when inside it (`master/../models/scenes/../../results/x` -> `results/x`).
+pub fn tidy_path(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component> = Vec::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => match out.last() {
+                Some(Component::Normal(_)) => {
+                    out.pop();
+                }
+                Some(Component::RootDir | Component::Prefix(_)) => {}
+                _ => out.push(c),
+            },
+            c => out.push(c),
+        }
+    }
+    let t: PathBuf = out.iter().collect();
+    let t = if t.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        t
+    };
+    if t.is_absolute()
+        && let Ok(cwd) = std::env::current_dir()
+        && let Ok(rel) = t.strip_prefix(&cwd)
+    {
+        return if rel.as_os_str().is_empty() {
+            PathBuf::from(".")
+        } else {
+            rel.to_path_buf()
+        };
+    }
+    t
 }
 
 #[cfg(test)]
@@ -489,6 +592,26 @@ pairs = [{ input = "p_LV", output = "V_LV", initial_pressure = 8.0 }]
 
     fn load(t: &str) -> Result<LoadedScene, String> {
         LoadedScene::from_str(t, Path::new("scenes/test.toml"))
+    }
+
+    #[test]
+    fn paths_are_tidy() {
+        assert_eq!(
+            tidy_path(Path::new(
+                "master/../models/scenes/../../results/lv-ellipsoid"
+            )),
+            PathBuf::from("results/lv-ellipsoid")
+        );
+        assert_eq!(tidy_path(Path::new("./a/./b/..")), PathBuf::from("a"));
+        assert_eq!(tidy_path(Path::new("../x/../y")), PathBuf::from("../y"));
+        assert_eq!(tidy_path(Path::new("/../a")), PathBuf::from("/a"));
+        let cwd = std::env::current_dir().unwrap();
+        assert_eq!(
+            tidy_path(&cwd.join("m/../results/r")),
+            PathBuf::from("results/r")
+        );
+        let s = load(&GOOD.replace("[run]", "output = \"../../results/t\"\n[run]")).unwrap();
+        assert_eq!(s.output_dir(), PathBuf::from("../results/t"));
     }
 
     #[test]

@@ -1,6 +1,10 @@
 //! Stage `load` of `cosim run`: load every FMU of the scene, instantiate it and apply the
 //! parameter overrides of the scene and of `--set`, each checked against the model description
 //! (name, causality, variability, type, declared range; issue 3, item 2).
+//!
+//! An FMU that declares a String parameter `results_dir` gets the run's results folder (unless
+//! the scene sets it), so `cosim run --out DIR` puts the FMU's own files (the 3D heart's VTU
+//! and EDPVR files) under DIR too (issue 16).
 
 use crate::coupling::UnitError;
 use crate::fmu::{Fmu, Instance};
@@ -8,6 +12,10 @@ use crate::model_description::VarType;
 use crate::scene::LoadedScene;
 
 use super::RunOptions;
+use std::path::Path;
+
+/// The String parameter through which an FMU learns the run's results folder.
+const RESULTS_DIR: &str = "results_dir";
 
 /// A loaded, instantiated FMU of the scene.
 pub(super) struct Member {
@@ -22,7 +30,11 @@ pub(super) fn unit_err(e: UnitError) -> String {
 }
 
 /// Load and instantiate the scene's FMUs in scene order, parameters applied.
-pub(super) fn load(scene: &LoadedScene, opts: &RunOptions) -> Result<Vec<Member>, String> {
+pub(super) fn load(
+    scene: &LoadedScene,
+    opts: &RunOptions,
+    out_dir: &Path,
+) -> Result<Vec<Member>, String> {
     let mut members = Vec::new();
     for (i, f) in scene.scene.fmu.iter().enumerate() {
         let path = scene.resolve(&f.path);
@@ -36,6 +48,20 @@ pub(super) fn load(scene: &LoadedScene, opts: &RunOptions) -> Result<Vec<Member>
             if fm == &f.name {
                 apply_param(scene, &format!("--set {fm}.{k}"), &mut inst, k, v)?;
             }
+        }
+        let set_here = f.parameters.contains_key(RESULTS_DIR)
+            || opts
+                .set
+                .iter()
+                .any(|(fm, k, _)| fm == &f.name && k == RESULTS_DIR);
+        if let Some(var) = inst.md().var(RESULTS_DIR).cloned()
+            && var.ty == VarType::String
+            && var.causality == "parameter"
+            && !set_here
+        {
+            let abs = std::path::absolute(out_dir).unwrap_or_else(|_| out_dir.to_path_buf());
+            inst.set_string(var.vr, &abs.to_string_lossy())
+                .map_err(|e| format!("{}: {RESULTS_DIR}: {e}", f.name))?;
         }
         members.push(Member {
             name: f.name.clone(),

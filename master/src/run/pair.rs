@@ -24,6 +24,8 @@ pub(super) struct Pairing {
     pub p0: Vec<f64>,
     /// Chamber label of each pair: its input name without `p_` (`p_LV` -> `LV`).
     pub labels: Vec<String>,
+    /// Unit of each pair's input on the circulation side (the report's axis label).
+    pub input_units: Vec<Option<String>>,
     pub opts: CouplingOptions,
 }
 
@@ -80,6 +82,7 @@ pub(super) fn pair(
         init_vol_b: vec![],
         p0: vec![],
         labels: vec![],
+        input_units: vec![],
         opts: CouplingOptions {
             tol: opts.tolerance.unwrap_or(c.tolerance),
             max_iter: c.max_iterations,
@@ -170,6 +173,8 @@ pub(super) fn pair(
             })?),
             None => None,
         });
+        pr.input_units
+            .push(b.md().var(&p.input).and_then(|v| v.unit.clone()));
         pr.p0.push(p.initial_pressure);
         pr.labels
             .push(p.input.strip_prefix("p_").unwrap_or(&p.input).to_string());

@@ -6,8 +6,9 @@
 //! after every step, whole.
 //!
 //! The loop stops at the end time, when an FMU terminates, at the limit cycle (if the scene
-//! asks), or with a diagnosis when a step cannot be completed (the coupler has then restored the
-//! last accepted state, so what was recorded stays consistent).
+//! asks), with a diagnosis when a step cannot be completed (the coupler has then restored the
+//! last accepted state, so what was recorded stays consistent), or after a whole step when
+//! SIGINT/SIGTERM asked for a stop (`crate::signals`).
 
 use crate::coupling::{Coupler, Diagnosis, StepStatus, Unit};
 use crate::model_description::VarType;
@@ -130,6 +131,7 @@ impl<'s> Stepper<'s> {
                 terminated: None,
                 limit_cycle_at: None,
                 notes,
+                signal: None,
             },
             it_sum: 0,
         })
@@ -166,6 +168,10 @@ impl<'s> Stepper<'s> {
                 pb.set_message(format!("{t:.3}{beat}"));
             }
             if !go_on {
+                break;
+            }
+            if let Some(sig) = crate::signals::requested() {
+                self.interrupted(sig);
                 break;
             }
         }
@@ -264,6 +270,26 @@ impl<'s> Stepper<'s> {
         }
         self.rec.flush()?;
         Ok(!(self.summary.terminated.is_some() || lc_now))
+    }
+
+    /// Stop after a whole step on SIGINT/SIGTERM: a diagnosis that says where.
+    fn interrupted(&mut self, sig: i32) {
+        let s = &mut self.summary;
+        s.signal = Some(sig);
+        s.stopped = Some(Diagnosis {
+            t: s.t_end,
+            h: self.plan.step,
+            reason: format!(
+                "interrupted by {} after {} of {} communication steps; everything up to t = {} s is recorded",
+                crate::signals::name(sig),
+                s.steps,
+                self.plan.n_steps,
+                crate::results::tidy_time(s.t_end)
+            ),
+            ..Default::default()
+        });
+        // Hook for the checkpoints of issue 15 (crate::checkpoint): a scene with checkpoints
+        // saves one here, so `cosim run --resume` continues from this step.
     }
 
     /// Close the run: flush, summary statistics and notes, terminate every FMU.

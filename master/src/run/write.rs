@@ -5,8 +5,9 @@
 
 use crate::coupling::StepReport;
 use crate::model_description::VarType;
-use crate::results::{CsvFile, Meta, write_atomic};
+use crate::results::{CsvFile, Meta, MetricChamber, write_atomic};
 use crate::scene::LoadedScene;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -14,13 +15,20 @@ use super::load::{Member, read_value, unit_err};
 use super::pair::Pairing;
 use super::{Plan, RunSummary};
 
+/// The timeseries columns and the unit of each (for the plot axes).
+pub(super) struct Columns {
+    pub header: Vec<String>,
+    pub units: BTreeMap<String, String>,
+}
+
 /// Fill each member's `record` list: the scene's `record.variables`, else every non-String
-/// output. Returns the timeseries header.
+/// output.
 pub(super) fn select_columns(
     scene: &LoadedScene,
     members: &mut [Member],
     pairing: Option<&Pairing>,
-) -> Result<Vec<String>, String> {
+) -> Result<Columns, String> {
+    let mut units = BTreeMap::new();
     let wanted: Option<Vec<(String, String)>> = scene.scene.record.variables.as_ref().map(|v| {
         v.iter()
             .map(|s| {
@@ -46,6 +54,9 @@ pub(super) fn select_columns(
                             scene.path.display()
                         ));
                     }
+                    if let Some(u) = &var.unit {
+                        units.insert(format!("{f}.{v}"), u.clone());
+                    }
                     m.record.push((format!("{f}.{v}"), var.vr, var.ty));
                 }
             }
@@ -55,6 +66,9 @@ pub(super) fn select_columns(
                     .iter()
                     .filter(|v| v.causality == "output" && v.ty != VarType::String)
                 {
+                    if let Some(u) = &var.unit {
+                        units.insert(format!("{}.{}", m.name, var.name), u.clone());
+                    }
                     m.record
                         .push((format!("{}.{}", m.name, var.name), var.vr, var.ty));
                 }
@@ -63,12 +77,17 @@ pub(super) fn select_columns(
     }
     let mut header: Vec<String> = vec!["time".into()];
     if let Some(pr) = pairing {
-        header.extend(pr.labels.iter().map(|l| format!("p_{l}")));
+        for (l, u) in pr.labels.iter().zip(&pr.input_units) {
+            header.push(format!("p_{l}"));
+            if let Some(u) = u {
+                units.insert(format!("p_{l}"), u.clone());
+            }
+        }
     }
     for m in members.iter() {
         header.extend(m.record.iter().map(|r| r.0.clone()));
     }
-    Ok(header)
+    Ok(Columns { header, units })
 }
 
 /// The two streaming CSV files of a run.
@@ -130,6 +149,7 @@ pub(super) fn finish(
     plan: &Plan,
     summary: &RunSummary,
     pairing: Option<&Pairing>,
+    units: &BTreeMap<String, String>,
 ) -> Result<(), String> {
     let out_dir = &plan.out_dir;
     let msgs = crate::fmu::take_messages();
@@ -140,10 +160,17 @@ pub(super) fn finish(
         }
         write_atomic(&out_dir.join("fmu.log"), s.as_bytes())?;
     }
-    meta(scene, plan, summary, pairing).write(&out_dir.join("meta.toml"))?;
+    let mut m = meta(scene, plan, summary, pairing);
+    m.units = units.clone();
+    m.write(&out_dir.join("meta.toml"))?;
     if let Some(d) = &summary.stopped {
         let labels = pairing.map(|p| p.labels.clone()).unwrap_or_default();
-        write_atomic(&out_dir.join("diagnosis.txt"), d.text(&labels).as_bytes())?;
+        // A stop on a signal has no failed attempt to show: the reason says where it stopped.
+        let text = match summary.signal {
+            Some(_) => format!("{d}\n"),
+            None => d.text(&labels),
+        };
+        write_atomic(&out_dir.join("diagnosis.txt"), text.as_bytes())?;
     }
     Ok(())
 }
@@ -193,5 +220,21 @@ fn meta(scene: &LoadedScene, plan: &Plan, s: &RunSummary, pairing: Option<&Pairi
         limit_cycle_at: s.limit_cycle_at,
         notes: s.notes.clone(),
         plots: sc.report.plots,
+        metrics: match (&sc.report.chambers, pairing, &sc.coupling) {
+            (Some(ch), _, _) => ch.clone(),
+            (None, Some(p), Some(c)) => p
+                .labels
+                .iter()
+                .zip(&c.pairs)
+                .map(|(l, pair)| MetricChamber {
+                    name: l.clone(),
+                    pressure: format!("p_{l}"),
+                    volume: format!("{}.{}", c.heart, pair.output),
+                })
+                .collect(),
+            _ => vec![],
+        },
+        atria: sc.report.atria.clone(),
+        units: BTreeMap::new(),
     }
 }
