@@ -444,4 +444,31 @@ mod tests {
         assert!(xml.contains("name=\"p_LV\"") && xml.contains("name=\"E_act_LV\""));
         assert!(xml.contains("providesDirectionalDerivative=\"true\""));
     }
+
+    /// results_dir moves the 3D chamber's files into <results_dir>/lv3d (issue 16); empty keeps
+    /// the scene's own [heart.LV.solid] output.
+    #[test]
+    fn results_dir_moves_the_solid_output() {
+        let scene = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../models/scenes/lv-ellipsoid-coarse.toml"
+        );
+        let logger = fmi2::Logger::silent();
+        let ctx = Context {
+            instance_name: "t",
+            resource_dir: None,
+            logger: &logger,
+        };
+        let mut f = HeartFmu::instantiate(&ctx).unwrap();
+        f.set_string(VR_SCENE, scene).unwrap();
+        let out = |f: &HeartFmu| match &f.build_scene().unwrap().chambers[0] {
+            ChamberModel::Solid(s) => s.output.clone(),
+            _ => panic!("the coarse scene's LV is 3D"),
+        };
+        let own = out(&f).expect("the scene names an output folder");
+        assert!(own.ends_with("results/lv-ellipsoid-coarse/lv3d"), "{own:?}");
+        f.set_string(VR_RESULTS_DIR, "/tmp/run-x").unwrap();
+        assert_eq!(out(&f), Some(PathBuf::from("/tmp/run-x/lv3d")));
+        assert_eq!(f.get_string(VR_RESULTS_DIR).unwrap(), "/tmp/run-x");
+    }
 }

@@ -120,8 +120,9 @@ fn lv_ellipsoid_coarse_one_beat() {
             hi - lo
         );
     }
-    // the chamber's own outputs go to the scene's [heart.LV.solid] output folder
-    let lv3d = root().join("results/lv-ellipsoid-coarse/lv3d");
+    // the chamber's own outputs go under the run's results folder (cosim passes it to the
+    // heart as results_dir), not the scene's [heart.LV.solid] output folder (issue 16)
+    let lv3d = out.join("lv3d");
     assert!(lv3d.join("edpvr.csv").exists() && lv3d.join("lv.pvd").exists());
 }
 
