@@ -1,6 +1,6 @@
 //! Hyperelastic laws of the paper (eq:usyk, eq:NH, tab:PassiveMech) as small values with strain
 //! energy W(C), second Piola-Kirchhoff stress S = 2 dW/dC = dW/dE and tangent dS/dE (fenris pattern,
-//! STYLE.md). The per-point parameter is the fibre frame R = [f0 | s0 | n0].
+//! docs/style.md). The per-point parameter is the fibre frame R = [f0 | s0 | n0].
 //!
 //! **Usyk** (eq:usyk): W = mu/2 (exp(alpha Q) - 1) + kappa/2 (ln J)^2, Q = sum_ij b_ij E_ij^2 with
 //! E^loc = R^T E R and b symmetric (b_ff, b_ss, b_nn on the diagonal, b_fs, b_fn, b_ns off it).
@@ -280,9 +280,11 @@ pub(crate) mod tests {
         }
     }
 
-    /// The law check of STYLE.md for one law: S = dW/dE and dS/dE by central differences of the
+    /// The law check of docs/style.md for one law: S = dW/dE and dS/dE by central differences of the
     /// energy and of the stress (symmetric perturbations of E), major/minor symmetry of the tangent,
-    /// objectivity W(QF) = W(F), and zero stress at the identity.
+    /// and zero stress at the identity. Objectivity cannot fail here (a law takes C, invariant
+    /// under F -> Q F): it is tested where F enters, through the element
+    /// (`tests::element_forces_and_tangent_are_objective`).
     pub fn check_law<L: Hyperelastic>(law: &L, name: &str, amp: f64) {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         for trial in 0..20 {
@@ -346,15 +348,6 @@ pub(crate) mod tests {
                 (s - s.transpose()).norm() < 1e-10 * scale_s,
                 "{name}: S symmetric"
             );
-            // objectivity: C is invariant under F -> Q F, so check W, S through C of QF
-            let q = random_rotation(&mut rng);
-            let qf = q * f;
-            let c2 = qf.transpose() * qf;
-            assert!(
-                (law.energy(&c2, &frame) - law.energy(&c, &frame)).abs()
-                    < 1e-9 * law.energy(&c, &frame).abs().max(1.0)
-            );
-            assert!((law.stress(&c2, &frame) - s).norm() < 1e-8 * scale_s);
         }
         let (s0, _) = law.stress_tangent(&M3::identity(), &M3::identity());
         assert!(s0.norm() < 1e-12, "{name}: stress at identity {s0}");
@@ -385,7 +378,7 @@ pub(crate) mod tests {
     }
 
     /// Guccione as a special case of Usyk: the energy equals C/2 (exp(Q) - 1) with Land's Q written
-    /// out component by component (BENCHMARKS.md).
+    /// out component by component (docs/benchmarks.md).
     #[test]
     fn guccione_matches_land_formula() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);

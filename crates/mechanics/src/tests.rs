@@ -105,6 +105,86 @@ fn tangent_matches_finite_differences_of_residual() {
     }
 }
 
+/// Objectivity of the whole F -> S -> P -> nodal force -> tangent path: rotating the deformed body
+/// rigidly (x -> Q x, so F -> Q F at every element) must rotate every nodal force, r(u') = Q r(u),
+/// and the tangent, K(u') = Q K(u) Q^T per 3 x 3 node block (pressure dofs unchanged), for each law,
+/// both formulations, with follower pressure and active stress. (The law checks cannot test this:
+/// a law takes C, which is invariant under F -> Q F by construction; this fails if the element
+/// builds the fibre stretch, the active stress or P = F S from anything but C and F correctly.)
+#[test]
+fn element_forces_and_tangent_are_objective() {
+    let q = nalgebra::Rotation3::from_euler_angles(0.7, -0.4, 1.1).into_inner();
+    for formulation in [Formulation::P1, Formulation::AveragedNodalPressure] {
+        for law in [
+            Law::Usyk(Usyk::myocardium()),
+            Law::NeoHooke(NeoHooke::new(2e3, 5e4)),
+        ] {
+            let mut p = small_box(formulation, law);
+            p.set_activation_times(vec![0.0; p.mesh.n_tets()]).unwrap();
+            let n = p.n_dofs();
+            let nn = p.mesh.n_nodes();
+            let u: Vec<f64> = (0..n).map(|i| 2e-4 * ((i as f64) * 1.7).sin()).collect();
+            // u' = Q (X + u) - X
+            let mut ur = vec![0.0; n];
+            for a in 0..nn {
+                let x = nalgebra::Vector3::from(p.mesh.nodes[a])
+                    + nalgebra::Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2]);
+                let y = q * x - nalgebra::Vector3::from(p.mesh.nodes[a]);
+                ur[3 * a..3 * a + 3].copy_from_slice(y.as_slice());
+            }
+            let loads = Loads {
+                pressures: vec![2e3],
+                activation: Activation::Time(0.15),
+            };
+            let (r, k) = p.tangent_raw(&u, &loads).unwrap();
+            let (rr, kr) = p.tangent_raw(&ur, &loads).unwrap();
+            let blk = p.block();
+            let rmax = r.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            assert!(rmax > 0.0);
+            let mut err_r: f64 = 0.0;
+            for a in 0..nn {
+                let fa = nalgebra::Vector3::new(r[blk * a], r[blk * a + 1], r[blk * a + 2]);
+                let fr = nalgebra::Vector3::new(rr[blk * a], rr[blk * a + 1], rr[blk * a + 2]);
+                err_r = err_r.max((q * fa - fr).amax());
+                if blk == 4 {
+                    err_r = err_r.max((r[4 * a + 3] - rr[4 * a + 3]).abs());
+                }
+            }
+            assert!(
+                err_r < 1e-9 * rmax,
+                "{formulation:?} {law:?}: forces not objective, {err_r:e} vs {rmax:e}"
+            );
+            // tangent: per node pair, the displacement block rotates as Q K Q^T, the coupling to a
+            // pressure dof as Q k (a vector), the pressure-pressure entry stays
+            let (d, dr) = (
+                p.pattern().to_matrix(&k).to_dense(),
+                p.pattern().to_matrix(&kr).to_dense(),
+            );
+            let nd = blk * nn;
+            let d = nalgebra::DMatrix::<f64>::from_fn(nd, nd, |i, j| d[(i, j)]);
+            let dr = nalgebra::DMatrix::<f64>::from_fn(nd, nd, |i, j| dr[(i, j)]);
+            let kmax = d.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            let mut qb = nalgebra::DMatrix::<f64>::zeros(blk, blk);
+            qb.view_mut((0, 0), (3, 3)).copy_from(&q);
+            if blk == 4 {
+                qb[(3, 3)] = 1.0;
+            }
+            let mut err_k: f64 = 0.0;
+            for a in 0..nn {
+                for b in 0..nn {
+                    let kab = d.view((blk * a, blk * b), (blk, blk)).into_owned();
+                    let krab = dr.view((blk * a, blk * b), (blk, blk)).into_owned();
+                    err_k = err_k.max((&qb * kab * qb.transpose() - krab).amax());
+                }
+            }
+            assert!(
+                err_k < 1e-8 * kmax,
+                "{formulation:?} {law:?}: tangent not objective, {err_k:e} vs {kmax:e}"
+            );
+        }
+    }
+}
+
 /// Newton on Land problem 1 (level 2, first of 5 load steps): in the last iteration above round-off
 /// the residual (relative to the largest of the history) must fall quadratically,
 /// log(r_{k+1}) / log(r_k) >= 1.8.
@@ -280,7 +360,7 @@ fn dvdp_reuse_and_newton_guess_match_exact_path() {
     assert!(p.set_newton_guess(vec![0.0; 3]).is_err());
 }
 
-/// Land problem 1 at a coarse level (960 tets). Converged reference 4.17 mm (BENCHMARKS.md); both
+/// Land problem 1 at a coarse level (960 tets). Converged reference 4.17 mm (docs/benchmarks.md); both
 /// discretizations are too stiff and converge from below (docs/verification-mechanics.md: ANP 2.78,
 /// 3.64, 4.00, 4.10 at levels 2, 4, 8, 16, extrapolated 4.15), the locking P1 far more (1.13).
 #[test]
