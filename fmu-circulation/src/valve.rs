@@ -1,4 +1,4 @@
-//! Valve dynamics (DESIGN.md section 3; Mynard et al. 2012 state, Garcia et al. 2005 energy-loss area),
+//! Valve dynamics (docs/design.md section 3; Mynard et al. 2012 state, Garcia et al. 2005 energy-loss area),
 //! parameters of the paper's tab:CircWholeHeartParameter.
 //!
 //!   s = (M_max - M_min) zeta + M_min,   A_eff = A_ref s / (1 - s)
@@ -109,8 +109,8 @@ mod tests {
         let v = mitral();
         assert!((v.area_m2(1.0) - 35e-4).abs() < 1e-15);
         let c = v.coefficients(1.0, 1060.0);
-        let b = 1060.0 / (2.0 * 35e-4f64.powi(2)) * 1e-12 / 133.322_387_415;
-        let l = 2.0 * std::f64::consts::PI * 1060.0 / 35e-4f64.sqrt() * 1e-6 / 133.322_387_415;
+        let b = 1060.0 / (2.0 * 35e-4f64.powi(2)) * 1e-12 / PA_PER_MMHG;
+        let l = 2.0 * std::f64::consts::PI * 1060.0 / 35e-4f64.sqrt() * 1e-6 / PA_PER_MMHG;
         assert!((c.b / b - 1.0).abs() < 1e-14 && (c.l / l - 1.0).abs() < 1e-14);
         // A 4 mmHg gradient drives about sqrt(4 / B) = 3.5 L/s through the Bernoulli term alone.
         assert!(((4.0 / c.b).sqrt() - 3.5e3).abs() < 0.05e3);

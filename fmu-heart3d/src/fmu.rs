@@ -1,4 +1,4 @@
-//! heart3d.fmu: the heart stepper behind the FMI 2.0 contract of DESIGN.md section 2.
+//! heart3d.fmu: the heart stepper behind the FMI 2.0 contract of docs/design.md section 2.
 //!
 //! Inputs `p_LV p_RV p_LA p_RA` (mmHg), outputs `V_LV V_RV V_LA V_RA` (mL) and the lumped
 //! elastances `E_*`; after fmi2DoStep, fmi2GetDirectionalDerivative returns dV(t+h)/dp(t+h) of
@@ -7,7 +7,7 @@
 //! four lumped chambers. A relative `scene` path is resolved against the working directory, then
 //! the FMU's resources folder.
 //!
-//! Parameters: `t_cycle` and, per chamber C, `E_pass_C E_act_C V0_C t_C_C T_C_C T_R_C` (DESIGN.md
+//! Parameters: `t_cycle` and, per chamber C, `E_pass_C E_act_C V0_C t_C_C T_C_C T_R_C` (docs/design.md
 //! section 4 table as start values). Precedence at fmi2ExitInitializationMode: built-in defaults,
 //! then the scene file, then parameters set explicitly through fmi2SetReal.
 
@@ -73,8 +73,9 @@ fn info() -> &'static ModelInfo {
                 VR_E + i as u32,
                 "mmHg/mL",
                 &format!(
-                    "{} elastance E(t) of a lumped chamber; 0 for a 3D chamber (no elastance model)",
-                    c.name()
+                    "{} elastance E(t): a lumped chamber's law; a 3D chamber's equivalent p / max(V - V0, 1 mL), V0 = {} mL (the lumped unstressed volume)",
+                    c.name(),
+                    c.default_lumped().v0
                 ),
             ));
         }

@@ -1,6 +1,6 @@
 //! The heart stepper: advances all four chambers over one communication step given their
 //! pressure ramps, and returns volumes and the step's sensitivities dV(t+h)/dp(t+h)
-//! (DESIGN.md section 2 convention).
+//! (docs/design.md section 2 convention).
 //!
 //! Each chamber is driven by the linear pressure ramp p(s) = p(t) + (s - t) p'(t) over [t, t+h]
 //! (FMI input interpolation; p' = 0 when the master sets no derivative). A lumped chamber is
@@ -33,58 +33,51 @@ pub struct HeartState {
 }
 
 impl HeartState {
-    pub const N_F64: usize = 1 + 4 + 4 + 4 + 16 + 1;
+    /// Serialize with the workspace's serializer (`fmi2::bytes`): t, p, dp, v, dvdp,
+    /// lv_dvdp_pending, then the 3D LV state if any.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut out = Vec::with_capacity(8 * Self::N_F64);
-        let all = std::iter::once(self.t)
-            .chain(self.p)
-            .chain(self.dp)
-            .chain(self.v)
-            .chain(self.dvdp)
-            .chain(std::iter::once(self.lv_dvdp_pending));
-        for x in all {
-            out.extend_from_slice(&x.to_le_bytes());
-        }
+        use fmi2::bytes::{put_f64, put_f64s};
+        let mut out = Vec::new();
+        put_f64(&mut out, self.t);
+        put_f64s(&mut out, &self.p);
+        put_f64s(&mut out, &self.dp);
+        put_f64s(&mut out, &self.v);
+        put_f64s(&mut out, &self.dvdp);
+        put_f64(&mut out, self.lv_dvdp_pending);
         if let Some(st) = &self.solid {
             crate::solid::state_to_bytes(st, &mut out);
         }
         out
     }
     pub fn from_bytes(b: &[u8]) -> Result<Self, String> {
-        let solid = if b.len() > 8 * Self::N_F64 {
-            let (st, used) = crate::solid::state_from_bytes(&b[8 * Self::N_F64..])?;
-            if used != b.len() - 8 * Self::N_F64 {
+        let e = |m: String| format!("heart state: {m}");
+        let mut r = fmi2::bytes::Reader::new(b);
+        let t = r.f64().map_err(e)?;
+        let p = r.f64_array::<4>("p").map_err(e)?;
+        let dp = r.f64_array::<4>("dp").map_err(e)?;
+        let v = r.f64_array::<4>("v").map_err(e)?;
+        let dvdp = r.f64_array::<16>("dvdp").map_err(e)?;
+        let lv_dvdp_pending = r.f64().map_err(e)?;
+        let rest = r.rest();
+        let solid = if rest.is_empty() {
+            None
+        } else {
+            let (st, used) = crate::solid::state_from_bytes(rest)?;
+            if used != rest.len() {
                 return Err(format!(
                     "heart state: {} trailing bytes after the 3D state",
-                    b.len() - 8 * Self::N_F64 - used
+                    rest.len() - used
                 ));
             }
             Some(st)
-        } else {
-            None
         };
-        let b = &b[..(8 * Self::N_F64).min(b.len())];
-        if b.len() != 8 * Self::N_F64 {
-            return Err(format!(
-                "heart state: expected {} bytes, got {}",
-                8 * Self::N_F64,
-                b.len()
-            ));
-        }
-        let x: Vec<f64> = b
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-            .collect();
-        let a4 = |o: usize| [x[o], x[o + 1], x[o + 2], x[o + 3]];
-        let mut dvdp = [0.0; 16];
-        dvdp.copy_from_slice(&x[13..29]);
         Ok(Self {
-            t: x[0],
-            p: a4(1),
-            dp: a4(5),
-            v: a4(9),
+            t,
+            p,
+            dp,
+            v,
             dvdp,
-            lv_dvdp_pending: x[29],
+            lv_dvdp_pending,
             solid,
         })
     }
@@ -233,13 +226,19 @@ impl Heart {
         }
     }
 
-    /// Elastance E(t) of a lumped chamber at the current time. A 3D chamber has no elastance
-    /// model (its pressure-volume relation is the mechanics, and p / (V - V0) with the unloaded
-    /// V0 changes sign in systole): the output `E_C` is defined as 0 there, never NaN.
+    /// Elastance E(t) of chamber `i` at the current time. Lumped: its law's E(t). 3D: the
+    /// equivalent lumped elastance p / (V - V0) with V0 the lumped law's unstressed volume of the
+    /// same chamber (`Chamber::default_lumped`, 5 mL for the LV): the elastance a lumped chamber
+    /// would need for the same (p, V) now, comparable with the lumped E(t) curve. (The unloaded
+    /// cavity volume is no usable V0: a 3D LV ejects below it, 56 vs 108 mL, and the ratio would
+    /// change sign in systole.) The denominator is floored at 1 mL, so the output is never NaN.
     pub fn elastance(&self, i: usize) -> f64 {
         match &self.scene.chambers[i] {
             ChamberModel::Lumped(l) => l.elastance(self.state.t, self.scene.cycle_length),
-            ChamberModel::Solid(_) => 0.0,
+            ChamberModel::Solid(_) => {
+                let v0 = Chamber::ALL[i].default_lumped().v0;
+                self.state.p[i] / (self.state.v[i] - v0).max(1.0)
+            }
         }
     }
 }
@@ -280,5 +279,6 @@ mod tests {
         let b = h.state.to_bytes();
         assert_eq!(HeartState::from_bytes(&b).unwrap(), h.state);
         assert!(HeartState::from_bytes(&b[1..]).is_err());
+        assert!(HeartState::from_bytes(&b[..b.len() - 1]).is_err());
     }
 }

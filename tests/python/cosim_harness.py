@@ -1,7 +1,7 @@
 """Shared helpers of the cosim python tests: build/locate the `cosim` binary and the FMUs, run a
 scene, read results, and an independent monolithic model of the lumped heart + circulation.
 
-The monolithic model is written here from DESIGN.md sections 3 and 4 (not from the Rust code):
+The monolithic model is written here from docs/design.md sections 3 and 4 (not from the Rust code):
 the chamber volumes are states of the circulation, the chamber pressures follow algebraically from
 the time-varying elastance p = E(t) (V - V0), and the 17-state ODE is integrated by scipy's Radau.
 """
@@ -61,7 +61,7 @@ def read_csv(path):
     return {h: rows[:, i] for i, h in enumerate(header)}
 
 
-# ---- lumped heart (DESIGN.md section 4 table) ----
+# ---- lumped heart (docs/design.md section 4 table) ----
 CHAMBERS = ["LV", "RV", "LA", "RA"]
 HEART = {  # E_pass, E_act, V0, t_C, T_C, T_R
     "LA": (0.13, 0.12, 4.0, 0.0, 0.12, 0.12),
@@ -86,7 +86,7 @@ def elastance(c, t, period=1.2, heart=HEART):
     return e_pass + e_act * activation(t, t_c, dc, dr, period)
 
 
-# ---- circulation (DESIGN.md section 3, tab:CircWholeHeartParameter / tab:circInitial) ----
+# ---- circulation (docs/design.md section 3, tab:CircWholeHeartParameter / tab:circInitial) ----
 CIRC = dict(R_SysArt=0.03, C_SysArt=3.0, V_SysArtUnstr=800.0, R_SysPer=0.6, R_SysVen=0.03, C_SysVen=150.0,
             V_SysVenUnstr=2850.0, R_PulArt=0.02, C_PulArt=10.0, V_PulArtUnstr=150.0, R_PulPer=0.07,
             R_PulVen=0.03, C_PulVen=15.0, V_PulVenUnstr=200.0, rho_Blood=1060.0)
@@ -96,7 +96,7 @@ VALVES = {  # A_Ref (cm^2), M_max, M_min, K_o, K_c
     "Aortic": (7.0, 0.95, 0.001, 10.0, 6.0),
     "Pulmonary": (7.0, 0.7, 0.001, 20.0, 10.0),
 }
-MMHG = 133.322387415
+from circ_reference import MMHG  # noqa: E402  (Pa per mmHg: the Python harness's one definition)
 
 
 def valve_LB(valve, zeta, rho=1060.0):

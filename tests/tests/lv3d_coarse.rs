@@ -48,11 +48,23 @@ fn lv_ellipsoid_coarse_one_beat() {
     );
     let p = ts.col("p_LV").unwrap();
     assert!(p.iter().chain(vh).all(|x| x.is_finite()));
-    // E_LV of the 3D chamber is defined (0: no elastance model), AVPD_LV is exported; never NaN
+    // E_LV of the 3D chamber: the equivalent lumped elastance p / (V - 5 mL), recomputed here from
+    // the recorded p_LV and V_LV; it must rise from its diastolic value to a systolic peak (a
+    // time-varying elastance), and AVPD_LV is exported; never NaN
     let e_lv = ts.col("heart.E_LV").unwrap();
+    for i in 0..e_lv.len() {
+        let e = p[i] / (vh[i] - 5.0);
+        assert!(
+            (e_lv[i] - e).abs() <= 1e-12 * e.abs().max(1.0),
+            "E_LV {} vs p/(V - V0) {e} at row {i}",
+            e_lv[i]
+        );
+    }
+    let e_max = e_lv.iter().copied().fold(f64::MIN, f64::max);
     assert!(
-        e_lv.iter().all(|x| *x == 0.0),
-        "E_LV of the 3D LV must be 0"
+        e_max > 5.0 * e_lv[0] && e_lv[0] > 0.0,
+        "E_LV does not rise in systole: {} at t0, max {e_max}",
+        e_lv[0]
     );
     let avpd = ts.col("heart.AVPD_LV").unwrap();
     assert!(avpd.iter().all(|x| x.is_finite()));

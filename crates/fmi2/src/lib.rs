@@ -231,12 +231,20 @@ pub trait FmuModel: Sized + 'static {
     fn deserialize_state(bytes: &[u8]) -> Result<Self::State, String>;
 }
 
-/// Little-endian byte writer/reader for hand-rolled, pointer-free state serialization.
+/// Little-endian byte writer/reader for hand-rolled, pointer-free state serialization: the one
+/// serializer of every FMU state in the workspace (scalars as 8 bytes, arrays as a u64 length
+/// followed by the values).
 pub mod bytes {
+    pub fn put_u64(out: &mut Vec<u8>, x: u64) {
+        out.extend_from_slice(&x.to_le_bytes());
+    }
+    pub fn put_f64(out: &mut Vec<u8>, x: f64) {
+        out.extend_from_slice(&x.to_le_bytes());
+    }
     pub fn put_f64s(out: &mut Vec<u8>, xs: &[f64]) {
-        out.extend_from_slice(&(xs.len() as u64).to_le_bytes());
+        put_u64(out, xs.len() as u64);
         for x in xs {
-            out.extend_from_slice(&x.to_le_bytes());
+            put_f64(out, *x);
         }
     }
     pub struct Reader<'a> {
@@ -272,6 +280,17 @@ pub mod bytes {
                 ));
             }
             (0..n).map(|_| self.f64()).collect()
+        }
+        /// An array of exactly `N` values (written by [`put_f64s`]).
+        pub fn f64_array<const N: usize>(&mut self, what: &str) -> Result<[f64; N], String> {
+            let v = self.f64s()?;
+            let n = v.len();
+            v.try_into()
+                .map_err(|_| format!("serialized state: {what} has {n} entries, expected {N}"))
+        }
+        /// Bytes consumed so far.
+        pub fn position(&self) -> usize {
+            self.pos
         }
         pub fn rest(&self) -> &'a [u8] {
             &self.b[self.pos..]

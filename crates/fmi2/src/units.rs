@@ -14,6 +14,8 @@ pub struct Unit {
     pub factor: f64,
 }
 
+/// mmHg in Pa (the conventional 13.5951 g/cm^3 x 9.80665 m/s^2 x 1 mm): the one definition of the
+/// workspace; [`PA_PER_MMHG`] is its public name.
 const MMHG: f64 = 133.322_387_415;
 
 /// Every unit an FMU of this project may declare.
@@ -162,3 +164,5 @@ pub fn lookup(name: &str) -> Option<&'static Unit> {
 
 /// mmHg in Pa.
 pub const PA_PER_MMHG: f64 = MMHG;
+/// mL per m^3 (volumes: mL at the FMI interface, m^3 inside the 3D solver).
+pub const ML_PER_M3: f64 = 1e6;

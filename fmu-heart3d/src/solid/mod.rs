@@ -1,4 +1,4 @@
-//! 3D left ventricle chamber of heart3d (issue 5; DESIGN.md sections 2, 4; paper sec. "Active and
+//! 3D left ventricle chamber of heart3d (issue 5; docs/design.md sections 2, 4; paper sec. "Active and
 //! passive mechanics", "Coupling", "Initialization").
 //!
 //! * [`geometry`]: human-sized truncated ellipsoid, rule-based fibres, prescribed activation.
@@ -38,10 +38,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Pa per mmHg.
-pub const MMHG: f64 = 133.322_387_415;
-/// mL per m^3.
-pub const ML: f64 = 1e6;
+/// Pa per mmHg and mL per m^3 (the workspace's one definition, `fmi2::units`).
+pub use fmi2::units::{ML_PER_M3 as ML, PA_PER_MMHG as MMHG};
 
 /// The `[heart.LV.solid]` table (all keys optional).
 #[allow(non_snake_case)]
@@ -832,67 +830,59 @@ fn add_counters(
     }
 }
 
-/// Serialize a solver state (little-endian f64s: n, u, v, a, t, n_p, p..., activation kind, value).
+/// Serialize a solver state with the workspace's serializer (`fmi2::bytes`): u, v, a as arrays,
+/// t, the pressures as an array, the activation kind (u64) and its value.
 pub fn state_to_bytes(s: &State, out: &mut Vec<u8>) {
-    let mut put = |x: f64| out.extend_from_slice(&x.to_le_bytes());
-    put(s.u.len() as f64);
-    for x in s.u.iter().chain(&s.v).chain(&s.a) {
-        put(*x);
-    }
-    put(s.t);
-    put(s.loads.pressures.len() as f64);
-    for p in &s.loads.pressures {
-        put(*p);
-    }
+    use fmi2::bytes::{put_f64, put_f64s, put_u64};
+    put_f64s(out, &s.u);
+    put_f64s(out, &s.v);
+    put_f64s(out, &s.a);
+    put_f64(out, s.t);
+    put_f64s(out, &s.loads.pressures);
     let (k, v) = match s.loads.activation {
-        Activation::None => (0.0, 0.0),
-        Activation::Constant(x) => (1.0, x),
-        Activation::Time(x) => (2.0, x),
+        Activation::None => (0, 0.0),
+        Activation::Constant(x) => (1, x),
+        Activation::Time(x) => (2, x),
     };
-    put(k);
-    put(v);
+    put_u64(out, k);
+    put_f64(out, v);
 }
 
 /// Inverse of [`state_to_bytes`]; returns the state and the bytes consumed.
 pub fn state_from_bytes(b: &[u8]) -> Result<(State, usize), String> {
-    let mut pos = 0;
-    let mut get = || -> Result<f64, String> {
-        let c = b.get(pos..pos + 8).ok_or("3D LV state: truncated")?;
-        pos += 8;
-        Ok(f64::from_le_bytes(c.try_into().expect("8 bytes")))
-    };
-    let n = get()?;
-    if !((0.0..1e9).contains(&n) && n.fract() == 0.0) {
-        return Err(format!("3D LV state: bad length {n}"));
+    let e = |m: String| format!("3D LV state: {m}");
+    let mut r = fmi2::bytes::Reader::new(b);
+    let u = r.f64s().map_err(e)?;
+    let v = r.f64s().map_err(e)?;
+    let a = r.f64s().map_err(e)?;
+    if v.len() != u.len() || a.len() != u.len() {
+        return Err(format!(
+            "3D LV state: u, v, a have {}, {}, {} entries",
+            u.len(),
+            v.len(),
+            a.len()
+        ));
     }
-    let n = n as usize;
-    let mut vecs = Vec::new();
-    for _ in 0..3 {
-        vecs.push((0..n).map(|_| get()).collect::<Result<Vec<f64>, _>>()?);
+    let t = r.f64().map_err(e)?;
+    let pressures = r.f64s().map_err(e)?;
+    if pressures.len() > 16 {
+        return Err(format!(
+            "3D LV state: bad pressure count {}",
+            pressures.len()
+        ));
     }
-    let t = get()?;
-    let np = get()?;
-    if !(0.0..16.0).contains(&np) {
-        return Err(format!("3D LV state: bad pressure count {np}"));
-    }
-    let pressures = (0..np as usize)
-        .map(|_| get())
-        .collect::<Result<Vec<f64>, _>>()?;
-    let k = get()?;
-    let v = get()?;
-    let activation = match k as i32 {
+    let k = r.u64().map_err(e)?;
+    let x = r.f64().map_err(e)?;
+    let activation = match k {
         0 => Activation::None,
-        1 => Activation::Constant(v),
-        2 => Activation::Time(v),
+        1 => Activation::Constant(x),
+        2 => Activation::Time(x),
         _ => return Err(format!("3D LV state: bad activation kind {k}")),
     };
-    let a = vecs.pop().unwrap();
-    let vv = vecs.pop().unwrap();
-    let u = vecs.pop().unwrap();
     Ok((
         State {
             u,
-            v: vv,
+            v,
             a,
             t,
             loads: Loads {
@@ -900,7 +890,7 @@ pub fn state_from_bytes(b: &[u8]) -> Result<(State, usize), String> {
                 activation,
             },
         },
-        pos,
+        r.position(),
     ))
 }
 
@@ -1086,6 +1076,11 @@ mod tests {
     /// alpha x5) converge or stop with a message; volumes stay finite (never NaN).
     #[test]
     fn stiff_cases_converge_or_diagnose() {
+        // Stiff but physical cases must converge (the outcome recorded in
+        // docs/verification-lv3d.md) and eject: the cavity shrinks under active tension while the
+        // pressure ramps up; a more nearly incompressible wall (kappa 1e7, linear tets lock)
+        // shrinks less than kappa 1e5.
+        let mut drops = vec![];
         for (kappa, scar) in [(1e5, None), (1e7, None), (1e6, Some([45.0, 0.2, 0.8]))] {
             let r = SolidLv::new(small(kappa, scar)).and_then(|mut lv| {
                 let mut st = lv.initial_state(8.0, 0.0)?.state;
@@ -1097,20 +1092,47 @@ mod tests {
                 }
                 Ok(v)
             });
-            match r {
-                Ok(v) => {
-                    assert!(v.iter().all(|x| x.is_finite()));
-                    eprintln!(
-                        "kappa {kappa:e} scar {scar:?}: V {:.2} .. {:.2} mL",
-                        v[0],
-                        v.last().unwrap()
-                    );
-                }
-                Err(e) => {
-                    eprintln!("kappa {kappa:e} scar {scar:?}: stopped: {e}");
-                    assert!(e.contains("3D LV") || e.contains("unloading"), "{e}");
-                }
+            let v = r.unwrap_or_else(|e| panic!("kappa {kappa:e} scar {scar:?}: stopped: {e}"));
+            assert!(v.iter().all(|x| x.is_finite()), "{v:?}");
+            let drop = v[0] - v.last().unwrap();
+            eprintln!(
+                "kappa {kappa:e} scar {scar:?}: V {:.2} .. {:.2} mL",
+                v[0],
+                v.last().unwrap()
+            );
+            assert!(
+                drop > 1.0,
+                "kappa {kappa:e} scar {scar:?}: no ejection, {v:?}"
+            );
+            drops.push(drop);
+        }
+        assert!(
+            drops[0] > drops[1],
+            "kappa 1e5 drop {} <= kappa 1e7 drop {}",
+            drops[0],
+            drops[1]
+        );
+        // An impossible load (1e6 mmHg in one step) must stop with a diagnosis naming the 3D LV,
+        // and the solver must stay usable: the same step at 8 mmHg from the same state then
+        // gives the volume of a fresh solver (what a rollback and retry by the master relies on).
+        let mut lv = SolidLv::new(small(1e6, None)).unwrap();
+        let st = lv.initial_state(8.0, 0.0).unwrap().state;
+        let fresh = {
+            let mut lv2 = SolidLv::new(small(1e6, None)).unwrap();
+            let st2 = lv2.initial_state(8.0, 0.0).unwrap().state;
+            lv2.step(&st2, 0.01, 8.0).unwrap().volume
+        };
+        match lv.step(&st, 0.01, 1e6) {
+            Ok(s) => panic!("1e6 mmHg accepted: V {} mL", s.volume),
+            Err(e) => {
+                eprintln!("1e6 mmHg: {e}");
+                assert!(e.starts_with("3D LV"), "{e}");
             }
         }
+        let again = lv.step(&st, 0.01, 8.0).unwrap().volume;
+        assert!(
+            (again - fresh).abs() < 1e-9,
+            "after the failure {again} mL, fresh {fresh} mL"
+        );
     }
 }

@@ -51,8 +51,7 @@ use std::time::Instant;
 
 /// Initial estimate of the contraction of an iteration right after a refresh.
 pub const FRESH_RATE_0: f64 = 1e-3;
-/// Pa per mmHg.
-const MMHG: f64 = 133.322_387_415;
+use super::MMHG;
 
 /// Work counters and wall times (s).
 #[derive(Debug, Clone, Default, PartialEq)]
