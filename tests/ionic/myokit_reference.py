@@ -14,7 +14,7 @@ beat every 0.005 ms and write to tests/ionic/reference/:
 
 The paper's ORd variant (ohara-endo/mid/epi) is built here from ohara_rudy_2011_endo.cellml with
 myokit's API, independently of the Rust code: celltype set, INa steady states replaced by the
-Passini 2016 forms of reference/ode/ORdmm.ode, GNa = 31, Dutta scalings of GKr, GKs, GK1, PCa, GNaL.
+Passini 2016 forms of tests/reference/ode/ORdmm.ode, GNa = 31, Dutta scalings of GKr, GKs, GK1, PCa, GNaL.
 """
 import argparse
 import json
@@ -26,7 +26,7 @@ import numpy as np
 import myokit
 import myokit.formats
 
-REF = os.environ.get('IONIC_REFERENCE', '/work/shared/reference/cellml')
+REF = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'reference', 'cellml')
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'reference')
 
 # model name -> (file, stimulus variable, stimulus amplitude variable, duration variable, edits)

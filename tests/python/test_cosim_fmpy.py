@@ -5,7 +5,7 @@
    t+h) and cosim's own step sizes (t_k + h is not exactly t_{k+1} in floating point), reproduce
    cosim's circulation volumes bitwise.
 2. The Reference-FMU re-implementations (tests/fmus/*) validate with fmpy and, simulated by fmpy,
-   reproduce ../shared/reference/reference-fmus/<Model>_out.csv (Stair's early end included).
+   reproduce tests/reference/reference-fmus/<Model>_out.csv (Stair's early end included).
 3. heart3d.fmu alone under fmpy (constant pressures, no input derivatives) returns the lumped law
    V = V0 + p / E(t).
 """
@@ -16,12 +16,12 @@ import pytest
 
 import cosim_harness as H
 
-fmpy = pytest.importorskip("fmpy")
+import fmpy  # noqa: E402  (requirements.txt: a missing fmpy fails, it does not skip)
 from fmpy import read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
-REF = H.Path("/work/shared/reference/reference-fmus")
+REF = H.ROOT / "tests" / "reference" / "reference-fmus"
 
 
 def slave(fmu_path, tmp_path, name):

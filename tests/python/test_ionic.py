@@ -6,7 +6,7 @@ Goal: `heart3d cell` reproduces myokit's action potential of every model (RMP an
   * at steady state: one beat from the cached state after 1000 beats (crates/ionic/data) against
     myokit's 1000th beat (stored, `_b1000_`); the trace RMS difference is printed.
 Reference: tests/ionic/reference/*, made by tests/ionic/myokit_reference.py (see its header);
-one short case (TP06, first beat) is re-run with myokit here when myokit and SUNDIALS are present.
+one short case (TP06, first beat) is re-run with myokit here (myokit and SUNDIALS are required).
 The adaptive single-cell step (`--adaptive TOL`) is checked on the first beats too.
 Also: unknown model and dt above max_dt give clear errors.
 """
@@ -133,8 +133,8 @@ def test_steady_state_against_myokit(cell, tmp_path, model, cl):
     """One beat from the cached state after 1000 beats vs myokit's 1000th beat."""
     stem = os.path.join(REF, '%s_cl%d_b1000' % (model, cl))
     cached = os.path.join(DATA, '%s_cl%d.json' % (model, cl))
-    if not os.path.exists(stem + '_biomarkers.csv') or not os.path.exists(cached):
-        pytest.skip('no 1000-beat myokit reference or cached steady state yet for %s CL %d' % (model, cl))
+    for f in (stem + '_biomarkers.csv', cached):
+        assert os.path.exists(f), 'missing reference data ' + f
     ours = run_cell(cell, tmp_path, '--model', model, '--cl', str(cl), '--beats', '1',
                     '--from-steady-state')
     compare(ours, read_kv(stem + '_biomarkers.csv'), '%s CL %d steady state' % (model, cl))
@@ -145,15 +145,10 @@ def test_steady_state_against_myokit(cell, tmp_path, model, cl):
 
 def test_myokit_rerun_tp06_first_beat(cell, tmp_path):
     """Re-run myokit now (one short case) rather than trusting the stored file."""
-    pytest.importorskip('myokit')
     sys.path.insert(0, os.path.join(ROOT, 'tests', 'ionic'))
-    import myokit_reference as mr
-    if not os.path.isdir(mr.REF):
-        pytest.skip('reference CellML files not present')
-    try:
-        t, v, dv, _, _ = mr.run('tp06-epi', 1000.0, 1, 1e-8)
-    except Exception as e:  # no SUNDIALS / compiler
-        pytest.skip('myokit cannot simulate here: %s' % e)
+    import myokit_reference as mr  # needs myokit (requirements.txt) and SUNDIALS (run-all.sh)
+    assert os.path.isdir(mr.REF), 'missing reference CellML folder ' + mr.REF
+    t, v, dv, _, _ = mr.run('tp06-epi', 1000.0, 1, 1e-8)
     ref = mr.biomarkers(t, v, dv)
     ours = run_cell(cell, tmp_path, '--model', 'tp06-epi', '--cl', '1000', '--beats', '1')
     compare(ours, ref, 'tp06-epi CL 1000 beat 1 (myokit re-run)')
@@ -175,9 +170,8 @@ def test_dt_above_max_dt_is_a_clear_error(cell, tmp_path):
 
 def test_generated_code_is_current(tmp_path):
     """crates/ionic/src/generated/*.rs is what gen_models.py makes from the CellML files now."""
-    pytest.importorskip('myokit')
-    if not os.path.isdir('/work/shared/reference/cellml') and not os.environ.get('IONIC_REFERENCE'):
-        pytest.skip('reference CellML files not present')
+    cellml = os.path.join(ROOT, 'tests', 'reference', 'cellml')
+    assert os.path.isdir(cellml), 'missing reference CellML folder ' + cellml
     env = dict(os.environ, IONIC_GEN_OUT=str(tmp_path))
     subprocess.run([sys.executable, os.path.join(ROOT, 'crates', 'ionic', 'gen', 'gen_models.py')],
                    env=env, check=True, capture_output=True)

@@ -1,6 +1,6 @@
 //! FMI Reference FMUs re-implemented from their published equations (tests/fmus/) and run by
 //! `cosim` as an uncoupled scene reproduce the published outputs
-//! (../shared/reference/reference-fmus/<Model>_out.csv, Reference-FMUs commit 1258711),
+//! (tests/reference/reference-fmus/<Model>_out.csv, Reference-FMUs commit 1258711, BSD-2-Clause),
 //! including Stair's early end at t = 9 s.
 mod cosim_common;
 use cosim_common::*;
@@ -19,8 +19,11 @@ fn check(model: &str, rel_tol: f64) {
     .expect("run");
     assert!(r.ok(), "{model}: {:?}", r.stopped);
     let got = table(&out.join("timeseries.csv"));
-    let want =
-        table(&Path::new("/work/shared/reference/reference-fmus").join(format!("{model}_out.csv")));
+    let want = table(
+        &root()
+            .join("tests/reference/reference-fmus")
+            .join(format!("{model}_out.csv")),
+    );
     assert_eq!(got.rows(), want.rows(), "{model}: number of rows");
     let tg = got.col("time").unwrap();
     let tw = want.col("time").unwrap();
@@ -41,8 +44,6 @@ fn check(model: &str, rel_tol: f64) {
         }
     }
 }
-
-use std::path::Path;
 
 #[test]
 fn dahlquist_matches_reference_csv() {

@@ -5,7 +5,7 @@ Regenerate (from the repository root, with myokit installed in target/venv):
 
     target/venv/bin/python crates/ionic/gen/gen_models.py && cargo fmt -p ionic
 
-This reads /work/shared/reference/cellml/*.cellml with myokit's CellML importer (which only parses
+This reads tests/reference/cellml/*.cellml (the repository's copies) with myokit's CellML importer (which only parses
 the file into an expression tree) and prints every equation with our own Rust printer below, so the
 Rust code is a direct, mechanical transcription of the CellML data. Per model it writes
 crates/ionic/src/generated/<model>.rs with:
@@ -36,7 +36,7 @@ import myokit
 import myokit.formats
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-REF = os.environ.get('IONIC_REFERENCE', '/work/shared/reference/cellml')
+REF = os.path.join(HERE, '..', '..', '..', 'tests', 'reference', 'cellml')
 OUT = os.environ.get('IONIC_GEN_OUT', os.path.join(HERE, '..', 'src', 'generated'))
 
 RUST_KEYWORDS = {
@@ -450,7 +450,7 @@ def main():
             hook(model)
         gen = Gen(model, scale)
         check_derivative_order(gen)
-        gen.emit(module, prefix, 'reference/cellml/' + fname)
+        gen.emit(module, prefix, 'tests/reference/cellml/' + fname)
 
 
 if __name__ == '__main__':

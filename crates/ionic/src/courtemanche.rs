@@ -1,5 +1,5 @@
 //! Courtemanche, Ramirez & Nattel 1998, human atrial cell, from
-//! `reference/cellml/courtemanche_ramirez_nattel_1998.cellml`:
+//! `tests/reference/cellml/courtemanche_ramirez_nattel_1998.cellml`:
 //!
 //! ```text
 //!   C_m dV/dt = -(I_Na + I_K1 + I_to + I_Kur + I_Kr + I_Ks + I_bNa + I_bCa + I_NaK + I_pCa + I_NaCa + I_CaL + I_st)
@@ -7,7 +7,7 @@
 //!
 //! The file's currents are in pA with C_m = 100 pF; the trait speaks A/F, so the stimulus input
 //! i_stim (A/F) enters as I_st = i_stim C_m and `i_ion` returns the sum divided by C_m. As in the
-//! file the stimulus is not in dK_i/dt, so K_i drifts over long pacing (see reference/README.md).
+//! file the stimulus is not in dK_i/dt, so K_i drifts over long pacing (see tests/reference/README.md).
 //! Equations: `generated/courtemanche.rs`; 14 states use Rush-Larsen (u and v of I_rel are not
 //! affine in themselves and take forward Euler with V and the concentrations).
 use crate::generated::courtemanche as g;

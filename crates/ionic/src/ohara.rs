@@ -1,5 +1,5 @@
 //! O'Hara, Virag, Varro & Rudy 2011 human ventricular cell (endo, mid, epi), from
-//! `reference/cellml/ohara_rudy_2011_endo.cellml` (the epi file differs only in `celltype`):
+//! `tests/reference/cellml/ohara_rudy_2011_endo.cellml` (the epi file differs only in `celltype`):
 //!
 //! ```text
 //!   dV/dt = -(I_Na + I_NaL + I_to + I_CaL + I_CaNa + I_CaK + I_Kr + I_Ks + I_K1 + I_NaCa,i + I_NaCa,ss
@@ -10,7 +10,7 @@
 //! (0 endo, 1 epi, 2 mid), as in the file's equations.
 //!
 //! The paper's ventricular model ("ORd with the Passini et al. 2016 INa and the Dutta et al.
-//! scalings", carried by `reference/ode/ORdmm.ode`) is the same equations with these parameter
+//! scalings", carried by `tests/reference/ode/ORdmm.ode`) is the same equations with these parameter
 //! values (`OHara::paper`), applied to the CellML ORd 2011 and nothing else changed:
 //!
 //! | change | CellML ORd 2011 | paper variant (ORdmm.ode) |
@@ -136,7 +136,7 @@ mod tests {
     //! Each Passini/Dutta change is present: the INa steady-state curves of the variant follow the
     //! formulas of ORdmm.ode and those of ORd 2011 the CellML ones (read back from the model's
     //! rates: x_inf = x - f / b for a gate f = (x_inf - x) / tau, b = -1 / tau), and the conductance
-    //! factors are the ones in reference/ode/ORdmm.ode (parsed from the file when it is present).
+    //! factors are the ones in tests/reference/ode/ORdmm.ode (parsed from the file; missing: fails).
     use super::*;
     use crate::IonicModel;
 
@@ -193,9 +193,15 @@ mod tests {
         }
     }
 
-    /// The factor `name = value` (or `name=value`) of ORdmm.ode, None if the file is absent.
-    fn ordmm(name: &str) -> Option<f64> {
-        let text = std::fs::read_to_string("/work/shared/reference/ode/ORdmm.ode").ok()?;
+    /// The factor `name = value` (or `name=value`) of the repository's copy of ORdmm.ode
+    /// (tests/reference/ode/); a missing file fails the test.
+    fn ordmm(name: &str) -> f64 {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../tests/reference/ode/ORdmm.ode"
+        );
+        let text = std::fs::read_to_string(path)
+            .unwrap_or_else(|e| panic!("{path}: {e} (the reference copy of ORdmm.ode)"));
         for line in text.lines() {
             let l: String = line.chars().filter(|c| !c.is_whitespace()).collect();
             if let Some(rest) = l.strip_prefix(&format!("{name}=")) {
@@ -203,7 +209,9 @@ mod tests {
                     .chars()
                     .take_while(|c| c.is_ascii_digit() || *c == '.')
                     .collect();
-                return num.parse().ok();
+                return num
+                    .parse()
+                    .unwrap_or_else(|e| panic!("ORdmm.ode: {name} = {rest}: {e}"));
             }
         }
         panic!("{name} not in ORdmm.ode")
@@ -220,9 +228,7 @@ mod tests {
             ("GNa", paper_changes::GNA),
         ];
         for (name, ours) in file {
-            if let Some(v) = ordmm(name) {
-                assert_eq!(v, ours, "{name}");
-            }
+            assert_eq!(ordmm(name), ours, "{name}");
         }
         for cell in [CellType::Endo, CellType::Epi, CellType::Mid] {
             let o = OHara::ord2011(cell).params;

@@ -1,5 +1,5 @@
 //! ten Tusscher & Panfilov 2006, epicardial cell (the cell model of the Niederer et al. 2011
-//! N-version benchmark), from `reference/cellml/ten_tusscher_model_2006_epi.cellml`:
+//! N-version benchmark), from `tests/reference/cellml/ten_tusscher_model_2006_epi.cellml`:
 //!
 //! ```text
 //!   dV/dt = -(I_K1 + I_to + I_Kr + I_Ks + I_CaL + I_NaK + I_Na + I_bNa + I_NaCa + I_bCa + I_pK + I_pCa + i_stim)
