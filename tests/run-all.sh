@@ -7,10 +7,10 @@ cd "$(dirname "$0")/.."
 ROOT=$PWD
 export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
 
-# 1. System packages: libclang for fmi-sys's bindgen (the master's FMI import), SUNDIALS for myokit
-#    (the cell-model references), gcc for the C test FMU, Slurm for the study test.
+# 1. System packages: SUNDIALS for myokit (the cell-model references), gcc for the C test FMU and
+#    the master's logger trampoline (the build needs no libclang: master/src/fmi2_sys.rs), Slurm for
+#    the study test.
 NEED=""
-ldconfig -p 2>/dev/null | grep -q 'libclang[-.0-9]*\.so' || NEED="$NEED libclang-dev"
 ldconfig -p 2>/dev/null | grep -q 'libsundials_cvodes' || NEED="$NEED libsundials-dev"
 command -v gcc >/dev/null || NEED="$NEED gcc"
 # slurm-wlm + munge: master/tests/study_slurm.rs starts a one-node Slurm cluster for `cosim study --slurm`.

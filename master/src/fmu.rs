@@ -1,22 +1,18 @@
-//! FMI 2.0 Co-Simulation import: our adapter around the `fmi` crate (0.8).
+//! FMI 2.0 Co-Simulation import: FMU archives, instances and every call the master makes.
 //!
-//! What we take from `fmi`: the bindgen bindings of the FMI 2.0 headers and the function table
-//! loaded with libloading (`fmi::fmi2::binding::Fmi2Binding`), and its C logger trampoline
-//! (`callback_logger_handler`: FMI's logger is a C variadic function, which stable Rust cannot
-//! define; the trampoline formats the message and hands it to the `log` facade).
-//!
-//! What we do ourselves, and why (each a defect or gap of `fmi` 0.8, see ../shared/FMI-NOTES.md):
-//! - **Instance layer on the raw bindings.** `fmi::fmi2::instance::Instance` keeps its binding and
-//!   component private and has no `fmi2SetRealInputDerivatives` (the coupling drives inputs as
-//!   ramps), no `fmi2GetRealOutputDerivatives`, and no `fmi2FreeFMUstate`.
-//! - **One state slot per instance.** Its `get_fmu_state` allocates a new FMU state each call that
-//!   lives until the instance drops (a leak per coupling step); we allocate once and then pass
-//!   the existing state to `fmi2GetFMUstate`, which the standard defines as an update in place.
-//! - **Status of `fmi2SetFMUstate`** is checked (it returned a raw status there).
-//! - **Directional derivatives** with any number of knowns/unknowns (it asserted equal lengths,
-//!   panicking for one seed column).
-//! - **modelDescription.xml** is read by our own reader (`crate::model_description`): theirs
-//!   rejects some valid FMI 2.0 attributes and drops unit/min/max.
+//! The C declarations and the function table are ours (`crate::fmi2_sys`, written from the
+//! standard's headers; loaded with libloading), with a small C trampoline for the variadic logger
+//! (`csrc/fmi2_logger.c`). We used the `fmi` crate (0.8) before; it needed libclang at build time
+//! (bindgen) and had the gaps below, which is why this layer does these things itself:
+//! - **An instance layer with every call the coupling needs**, `fmi2SetRealInputDerivatives` (the
+//!   coupling drives inputs as ramps) and `fmi2FreeFMUstate` included.
+//! - **One state slot per instance.** A new FMU state per save would live until the instance
+//!   drops (a leak per coupling step); we allocate once and then pass the existing state to
+//!   `fmi2GetFMUstate`, which the standard defines as an update in place.
+//! - **Status of `fmi2SetFMUstate`** is checked.
+//! - **Directional derivatives** with any number of knowns/unknowns.
+//! - **modelDescription.xml** is read by our own reader (`crate::model_description`), which keeps
+//!   unit/min/max and accepts every valid FMI 2.0 attribute.
 //! - **Unpacked FMUs**: a directory with `modelDescription.xml` loads as well as a `.fmu` archive.
 //! - **Logging**: FMU messages go to `log`; [`install_logger`] collects them (and prints warnings
 //!   and errors to stderr), otherwise they vanish.
@@ -25,8 +21,8 @@
 //! - Instances are not `Send` (raw pointers); the master runs them on one thread.
 
 use crate::coupling::{StepStatus, UnitError};
+use crate::fmi2_sys as b;
 use crate::model_description::{ModelDescription, VarType};
-use fmi::fmi2::binding as b;
 use std::ffi::{CStr, CString};
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -50,7 +46,8 @@ impl log::Log for Collector {
         true
     }
     fn log(&self, r: &log::Record) {
-        // fmi-sys marks FMU messages with module path "logger" and the instance name as target.
+        // fmi2_sys::cosim_fmi2_log marks FMU messages with module path "logger" and the instance
+        // name as target.
         if r.module_path() != Some("logger") && r.level() > log::Level::Warn {
             return;
         }
@@ -204,18 +201,18 @@ impl Fmu {
         let binding = unsafe { b::Fmi2Binding::new(&lib) }
             .map_err(|e| format!("{}: loading: {e}", lib.display()))?;
         for (name, ok) in [
-            ("fmi2Instantiate", binding.fmi2Instantiate.is_ok()),
-            ("fmi2DoStep", binding.fmi2DoStep.is_ok()),
-            ("fmi2GetReal", binding.fmi2GetReal.is_ok()),
-            ("fmi2SetReal", binding.fmi2SetReal.is_ok()),
-            ("fmi2FreeInstance", binding.fmi2FreeInstance.is_ok()),
+            ("fmi2Instantiate", binding.fmi2Instantiate.is_some()),
+            ("fmi2DoStep", binding.fmi2DoStep.is_some()),
+            ("fmi2GetReal", binding.fmi2GetReal.is_some()),
+            ("fmi2SetReal", binding.fmi2SetReal.is_some()),
+            ("fmi2FreeInstance", binding.fmi2FreeInstance.is_some()),
         ] {
             if !ok {
                 return Err(format!("{}: does not export {name}", lib.display()));
             }
         }
         let callbacks = Box::new(b::fmi2CallbackFunctions {
-            logger: Some(b::logger::callback_logger_handler as _),
+            logger: Some(b::cosim_fmi2_logger as b::fmi2CallbackLogger),
             allocateMemory: Some(libc::calloc),
             freeMemory: Some(libc::free),
             stepFinished: None,
@@ -279,7 +276,7 @@ impl Drop for Instance {
     fn drop(&mut self) {
         unsafe {
             if !self.state.is_null()
-                && let Ok(f) = &self.binding.fmi2FreeFMUstate
+                && let Some(f) = &self.binding.fmi2FreeFMUstate
             {
                 f(self.comp, &mut self.state);
             }
@@ -453,18 +450,18 @@ impl Instance {
     }
 
     pub fn can_interpolate_inputs(&self) -> bool {
-        self.fmu.caps().can_interpolate_inputs && self.binding.fmi2SetRealInputDerivatives.is_ok()
+        self.fmu.caps().can_interpolate_inputs && self.binding.fmi2SetRealInputDerivatives.is_some()
     }
 
     pub fn provides_directional_derivative(&self) -> bool {
         self.fmu.caps().provides_directional_derivative
-            && self.binding.fmi2GetDirectionalDerivative.is_ok()
+            && self.binding.fmi2GetDirectionalDerivative.is_some()
     }
 
     pub fn can_get_and_set_state(&self) -> bool {
         self.fmu.caps().can_get_and_set_state
-            && self.binding.fmi2GetFMUstate.is_ok()
-            && self.binding.fmi2SetFMUstate.is_ok()
+            && self.binding.fmi2GetFMUstate.is_some()
+            && self.binding.fmi2SetFMUstate.is_some()
     }
 
     /// fmi2SetRealInputDerivatives for order-1 derivatives.
@@ -505,7 +502,7 @@ impl Instance {
     /// fmi2LastSuccessfulTime (after a terminating step).
     pub fn last_successful_time(&mut self) -> Option<f64> {
         let mut t = 0.0;
-        let f = self.binding.fmi2GetRealStatus.as_ref().ok()?;
+        let f = self.binding.fmi2GetRealStatus.as_ref()?;
         let st = unsafe { f(self.comp, b::fmi2StatusKind_fmi2LastSuccessfulTime, &mut t) };
         (st == b::fmi2Status_fmi2OK).then_some(t)
     }
@@ -516,7 +513,7 @@ impl Instance {
             .binding
             .fmi2GetFMUstate
             .as_ref()
-            .map_err(|_| UnitError::Fatal(format!("{}: no fmi2GetFMUstate", self.name)))?;
+            .ok_or_else(|| UnitError::Fatal(format!("{}: no fmi2GetFMUstate", self.name)))?;
         let st = unsafe { f(self.comp, &mut self.state) };
         check(&self.name, "fmi2GetFMUstate", st)?;
         if self.state.is_null() {
@@ -539,14 +536,14 @@ impl Instance {
             .binding
             .fmi2SetFMUstate
             .as_ref()
-            .map_err(|_| UnitError::Fatal(format!("{}: no fmi2SetFMUstate", self.name)))?;
+            .ok_or_else(|| UnitError::Fatal(format!("{}: no fmi2SetFMUstate", self.name)))?;
         let st = unsafe { f(self.comp, self.state) };
         check(&self.name, "fmi2SetFMUstate", st)
     }
 
     /// Serialize the saved state (after `save_state`).
     pub fn serialize_state(&mut self) -> Result<Vec<u8>, UnitError> {
-        let (Ok(fs), Ok(fz)) = (
+        let (Some(fs), Some(fz)) = (
             &self.binding.fmi2SerializedFMUstateSize,
             &self.binding.fmi2SerializeFMUstate,
         ) else {
@@ -568,14 +565,14 @@ impl Instance {
 
     /// Deserialize into the state slot and set it.
     pub fn deserialize_state(&mut self, buf: &[u8]) -> Result<(), UnitError> {
-        let Ok(fd) = &self.binding.fmi2DeSerializeFMUstate else {
+        let Some(fd) = &self.binding.fmi2DeSerializeFMUstate else {
             return Err(UnitError::Fatal(format!(
                 "{}: cannot deserialize states",
                 self.name
             )));
         };
         if !self.state.is_null()
-            && let Ok(ff) = &self.binding.fmi2FreeFMUstate
+            && let Some(ff) = &self.binding.fmi2FreeFMUstate
         {
             unsafe { ff(self.comp, &mut self.state) };
             self.state = std::ptr::null_mut();
@@ -605,7 +602,7 @@ impl Instance {
             .binding
             .fmi2GetDirectionalDerivative
             .as_ref()
-            .map_err(|_| {
+            .ok_or_else(|| {
                 UnitError::Fatal(format!("{}: no fmi2GetDirectionalDerivative", self.name))
             })?;
         let st = unsafe {
@@ -642,7 +639,7 @@ impl crate::coupling::Unit for CoupledView<'_> {
     }
     fn set_coupled_inputs(&mut self, start: &[f64], end: &[f64], h: f64) -> Result<(), UnitError> {
         if self.inst.can_interpolate_inputs() {
-            // The value at t and the slope of the ramp to the try at t+h (DESIGN.md section 2).
+            // The value at t and the slope of the ramp to the try at t+h (docs/design.md section 2).
             self.inst.set_real(self.inputs, start)?;
             let slopes: Vec<f64> = start.iter().zip(end).map(|(a, b)| (b - a) / h).collect();
             self.inst.set_input_slopes(self.inputs, &slopes)

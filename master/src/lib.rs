@@ -1,9 +1,10 @@
-//! `cosim`: the FMI 2.0 co-simulation master of the whole-heart simulator (DESIGN.md sections
+//! `cosim`: the FMI 2.0 co-simulation master of the whole-heart simulator (docs/design.md sections
 //! 2 and 5). It knows only FMI: it loads FMUs, couples a heart and a circulation strongly
 //! (Newton/quasi-Newton with rollback to 1e-7 mL), runs any other Co-Simulation FMU like a
 //! plain master would, and writes results folders with reports and plots.
 //!
-//! - [`fmu`]: import adapter around the `fmi` crate (and why each workaround exists).
+//! - [`fmu`]: FMI import: FMUs, instances, every call (and why each is done our way);
+//!   [`fmi2_sys`]: the FMI 2.0 C declarations, by hand (no libclang at build time).
 //! - [`model_description`]: modelDescription.xml reader.
 //! - [`scene`]: scene files.
 //! - [`coupling`]: the coupling algorithm, against a small trait (unit-tested with mock units).
@@ -14,6 +15,7 @@
 
 pub mod convergence;
 pub mod coupling;
+pub mod fmi2_sys;
 pub mod fmu;
 pub mod model_description;
 pub mod package;
