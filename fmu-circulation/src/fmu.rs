@@ -1,5 +1,5 @@
 //! The circulation as an FMI 2.0 Co-Simulation FMU: variable table and the thin mapping of
-//! [`fmi2::FmuModel`] onto [`Circulation`]. Interface names of DESIGN.md section 3.
+//! [`fmi2::FmuModel`] onto [`Circulation`]. Interface names of docs/design.md section 3.
 
 use crate::model::{self as m, Circulation};
 use crate::params::{self as P, PARAMS, Range};
@@ -280,7 +280,7 @@ impl FmuModel for CirculationFmu {
         Ok(())
     }
 
-    /// d y(t+h) / d u(t+h) of the step just taken (DESIGN.md section 2 convention), for any real
+    /// d y(t+h) / d u(t+h) of the step just taken (docs/design.md section 2 convention), for any real
     /// outputs with respect to the pressure inputs.
     fn directional_derivative(
         &mut self,

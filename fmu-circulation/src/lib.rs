@@ -1,4 +1,4 @@
-//! Closed-loop 0D circulation with valve dynamics (the paper's circulatory model, DESIGN.md section 3),
+//! Closed-loop 0D circulation with valve dynamics (the paper's circulatory model, docs/design.md section 3),
 //! as a plain library ([`model::Circulation`]) and as the FMI 2.0 Co-Simulation FMU `circulation`.
 //!
 //! Modules: [`params`] (tab:CircWholeHeartParameter, tab:circInitial), [`valve`] (valve law),

@@ -1,4 +1,4 @@
-//! Closed-loop 0D circulation with valve dynamics (DESIGN.md section 3; Gerach et al. 2021 as used by
+//! Closed-loop 0D circulation with valve dynamics (docs/design.md section 3; Gerach et al. 2021 as used by
 //! the paper, parameters tab:CircWholeHeartParameter, initial values tab:circInitial).
 //!
 //!   pC_SysArt = (V_SysArt - V_SysArtUnstr) / C_SysArt,   p_SysVen = (V_SysVen - V_SysVenUnstr) / C_SysVen
@@ -19,7 +19,7 @@ use crate::params as P;
 use crate::radau::{self, Stats, StepOptions, Tol};
 use crate::valve::ValveParams;
 
-// State indices (the 17 states of DESIGN.md section 3).
+// State indices (the 17 states of docs/design.md section 3).
 pub const V_LV: usize = 0;
 pub const V_RV: usize = 1;
 pub const V_LA: usize = 2;

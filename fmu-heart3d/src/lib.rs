@@ -1,7 +1,7 @@
 //! heart3d: the heart of the simulator as a library (scenes, chamber models, the heart stepper)
-//! and, once the FMI export layer is in place, as the FMU `heart3d.fmu` (DESIGN.md sections 2, 4).
+//! and, once the FMI export layer is in place, as the FMU `heart3d.fmu` (docs/design.md sections 2, 4).
 //!
-//! - [`lumped`]: time-varying elastance chambers (DESIGN.md section 4 table).
+//! - [`lumped`]: time-varying elastance chambers (docs/design.md section 4 table).
 //! - [`scene`]: the `[heart]` table of a scene file: which chamber runs which model.
 //! - [`heart`]: the stepper that advances all chambers over a communication step.
 //! - [`solid`]: the 3D left ventricle (mechanics, unloading, outputs; issue 5).

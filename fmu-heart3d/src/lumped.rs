@@ -1,4 +1,4 @@
-//! Lumped chamber: time-varying elastance (DESIGN.md section 4, "Lumped chambers").
+//! Lumped chamber: time-varying elastance (docs/design.md section 4, "Lumped chambers").
 //!
 //! ```text
 //!   p = E(t) (V - V0),   E(t) = E_pass + E_act e(t),   so   V(p, t) = V0 + p / E(t),  dV/dp = 1 / E(t)

@@ -1,7 +1,7 @@
-//! Heart scenes (DESIGN.md section 4): which chambers are lumped and which are 3D, and their
+//! Heart scenes (docs/design.md section 4): which chambers are lumped and which are 3D, and their
 //! parameters. The scene is the `[heart]` table of a TOML file (the same file can hold the
 //! master's scene: heart3d.fmu reads only `[heart]`), given by the FMU's String parameter
-//! `scene`; an empty `scene` means the default: four lumped chambers with the DESIGN.md table.
+//! `scene`; an empty `scene` means the default: four lumped chambers with the docs/design.md table.
 //!
 //! ```toml
 //! [heart]
@@ -42,7 +42,7 @@ impl Chamber {
             Chamber::RA => "RA",
         }
     }
-    /// DESIGN.md section 4 table.
+    /// docs/design.md section 4 table.
     pub fn default_lumped(self) -> LumpedChamber {
         let (e_pass, e_act, v0, t_c, dur_c, dur_r) = match self {
             Chamber::LA => (0.13, 0.12, 4.0, 0.0, 0.12, 0.12),

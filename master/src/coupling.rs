@@ -1,4 +1,4 @@
-//! Strong coupling of two co-simulation units through interface pairs (DESIGN.md section 2).
+//! Strong coupling of two co-simulation units through interface pairs (docs/design.md section 2).
 //!
 //! Per communication step [t, t+h] the master solves, for the n coupled pressures p at t+h,
 //!

@@ -1,4 +1,4 @@
-//! `cosim`: command-line front door of the co-simulation master (DESIGN.md section 5).
+//! `cosim`: command-line front door of the co-simulation master (docs/design.md section 5).
 use clap::{Parser, Subcommand};
 use master::{convergence, package, report, run, scene::LoadedScene, study};
 use std::path::PathBuf;

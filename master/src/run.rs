@@ -1,4 +1,4 @@
-//! `cosim run` (DESIGN.md section 5) as a pipeline of named stages, each in its own module:
+//! `cosim run` (docs/design.md section 5) as a pipeline of named stages, each in its own module:
 //!
 //! ```text
 //!   plan -> load -> pair -> initialize -> record (open files) -> step -> write -> report

@@ -1,4 +1,4 @@
-//! Scene files of `cosim run` (TOML; DESIGN.md section 5): which FMUs to load with which
+//! Scene files of `cosim run` (TOML; docs/design.md section 5): which FMUs to load with which
 //! parameter overrides, the coupled pressure/volume pairs, the communication step, tolerance,
 //! duration, recording and the results folder.
 //!

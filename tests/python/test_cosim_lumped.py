@@ -1,6 +1,6 @@
 """Lumped heart + circulation: cosim (strong FMI coupling of heart3d.fmu and circulation.fmu)
 against an independent monolithic solution of the same equations (cosim_harness.monolithic:
-scipy Radau, rtol = atol = 1e-10, written from DESIGN.md sections 3-4, not from the Rust code).
+scipy Radau, rtol = atol = 1e-10, written from docs/design.md sections 3-4, not from the Rust code).
 
 Goal: per-beat EDV, ESV and peak pressure of the four chambers agree within 0.5% over 10 beats at
 h = 1 ms, and the difference shrinks as h shrinks (2 ms -> 1 ms -> 0.5 ms over 2 beats, both solutions compared on the common

@@ -1,6 +1,6 @@
 //! `anatomy`: everything the heart model needs to know about its geometry beyond the mesh itself
 //! (paper section "Whole heart finite element model", "Modeling of ablation scars", tab:fascicles;
-//! DESIGN.md section 4).
+//! docs/design.md section 4).
 //!
 //! * [`landmarks::Landmarks`]: the JSON written next to each mesh by `models/geometry/build_heart.py`
 //!   (vein ostia, valve centres, sinus node, long axis).

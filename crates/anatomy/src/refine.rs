@@ -1,4 +1,4 @@
-//! The EP mesh: a nested uniform refinement of the mechanics mesh (DESIGN.md section 4; the paper's
+//! The EP mesh: a nested uniform refinement of the mechanics mesh (docs/design.md section 4; the paper's
 //! electrophysiology runs on a finer mesh than the mechanics, section "Whole heart finite element
 //! model"). Each tet is split into 8 by its edge midpoints (Bey 1995 "Tetrahedral grid refinement":
 //! 4 corner tets and the inner octahedron cut along its shortest diagonal); each boundary triangle

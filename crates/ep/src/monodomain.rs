@@ -22,7 +22,7 @@
 //!
 //! I_ion is evaluated at the nodes (the state vector lives on the nodes, "nodal" ionic currents).
 //! The local activation time of a node is the first upward crossing of the threshold by V_m
-//! (DESIGN.md: -20 mV; the Niederer benchmark uses 0 mV), linearly interpolated between steps.
+//! (docs/design.md: -20 mV; the Niederer benchmark uses 0 mV), linearly interpolated between steps.
 //!
 //! Units: positions in m, sigma in S/m, beta in 1/m, Cm in F/m^2, V in mV, t and dt in ms, stimulus
 //! currents in A/F (negative depolarising, as in the cell models).

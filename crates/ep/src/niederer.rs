@@ -1,11 +1,11 @@
 //! The Niederer et al. 2011 N-version tissue benchmark (Phil. Trans. R. Soc. A 369:4331-4351;
-//! `reference/BENCHMARKS.md`): monodomain on a 20 x 7 x 3 mm slab, fibres along x, ten Tusscher &
+//! `docs/benchmarks.md`): monodomain on a 20 x 7 x 3 mm slab, fibres along x, ten Tusscher &
 //! Panfilov 2006 epicardial cells, sigma_l = 0.1334177 S/m and sigma_t = 0.0176062 S/m (the harmonic
 //! means of the intra- and extracellular conductivities), beta = 1400 /cm, Cm = 1 uF/cm^2, stimulus
 //! 50 000 uA/cm^3 for 2 ms in the cube [0, 1.5]^3 mm, activation time = first crossing of 0 mV,
 //! read at the points P1..P9.
 //!
-//! Our choices (BENCHMARKS.md asks to state them): linear tetrahedra (each hexahedron of the
+//! Our choices (docs/benchmarks.md asks to state them): linear tetrahedra (each hexahedron of the
 //! structured dx grid split into 6 Kuhn tetrahedra), consistent mass (lumped as an option),
 //! Godunov splitting with the cell model stepped at the nodes (nodal I_ion) by the `ionic` crate's
 //! Rush-Larsen step, implicit Euler diffusion. Activation times between nodes (P9 when dx = 0.2 mm)
@@ -49,7 +49,7 @@ pub const POINTS: [[f64; 3]; 9] = [
 pub const DX_MM: [f64; 3] = [0.5, 0.2, 0.1];
 pub const DT_MS: [f64; 3] = [0.05, 0.01, 0.005];
 
-/// The linear-FE reproduction's activation time at P8 for dt = 0.005 ms (BENCHMARKS.md), by dx.
+/// The linear-FE reproduction's activation time at P8 for dt = 0.005 ms (docs/benchmarks.md), by dx.
 pub fn reference_p8_ms(dx_mm: f64) -> Option<f64> {
     [(0.5, 55.8), (0.2, 38.2), (0.1, 37.9)]
         .iter()

@@ -1,6 +1,6 @@
 //! Element loops. Workers compute element matrices/vectors in parallel (rayon) for a chunk of tets;
 //! one serial copier scatters them through the element-to-slot map, so the result is bitwise equal
-//! to a serial assembly whatever the thread count (deal.II step-44 pattern, STYLE.md).
+//! to a serial assembly whatever the thread count (deal.II step-44 pattern, docs/style.md).
 //!
 //! P1 operators provided here:
 //! * stiffness  K_ij = |T| grad N_i . D_e grad N_j   (D_e a per-element 3x3 tensor: anisotropic

@@ -1,4 +1,4 @@
-//! Mesh generators for the benchmark geometries (Land et al. 2015, BENCHMARKS.md):
+//! Mesh generators for the benchmark geometries (Land et al. 2015, docs/benchmarks.md):
 //!
 //! * [`box_mesh`]: structured box of nx x ny x nz hexahedra, each split into 6 tets (Kuhn/Freudenthal,
 //!   translation invariant, hence conforming) or 5 tets (alternating parity so that face diagonals

@@ -1,5 +1,5 @@
 //! `fem`: linear-tetrahedron meshes and finite-element kernels shared by the tissue electrophysiology,
-//! the anatomy builder and the mechanics (DESIGN.md section 4). SI units (metres) throughout.
+//! the anatomy builder and the mechanics (docs/design.md section 4). SI units (metres) throughout.
 //!
 //! # API overview
 //!

@@ -1,5 +1,5 @@
 //! Linear tetrahedral mesh with region tags, tagged boundary triangles and an optional per-tet fibre
-//! frame (f0, s0, n0). Coordinates are in metres inside the solver (SI, DESIGN.md section 4); readers of
+//! frame (f0, s0, n0). Coordinates are in metres inside the solver (SI, docs/design.md section 4); readers of
 //! files in millimetres call [`TetMesh::scale`].
 
 use std::collections::{BTreeMap, HashMap};

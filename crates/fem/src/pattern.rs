@@ -2,7 +2,7 @@
 //! `block` dofs per node (1: scalar field, 3: displacement), and the element-to-slot map: for tet e,
 //! local row r = a * block + c (vertex a, component c) and local column s, `slots(e)[r * n + s]` is the
 //! position of that entry in the CSC value array. Built once per mesh; every later assembly writes
-//! straight into the value array (no triplets, no sorting), see STYLE.md "Facts worth knowing".
+//! straight into the value array (no triplets, no sorting), see docs/style.md "Facts worth knowing".
 
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use rayon::prelude::*;

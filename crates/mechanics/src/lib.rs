@@ -1,5 +1,5 @@
 //! `mechanics`: finite-strain cardiac mechanics on linear tetrahedra (paper section "Active and
-//! passive mechanics", DESIGN.md section 4), verified on Land et al. 2015.
+//! passive mechanics", docs/design.md section 4), verified on Land et al. 2015.
 //!
 //! * [`laws`]: eq:usyk (myocardium, scar, Guccione), eq:NH, FD-tested ([`laws::Hyperelastic`]).
 //! * [`active`]: eq:Sa with tab:ActiveTension, constant prescribed tension.

@@ -5,7 +5,7 @@
 //! A = 1/2 (x2 - x1) x (x3 - x1). Its exact linearization is dA/dx1 = 1/2 [x3 - x2]_x,
 //! dA/dx2 = 1/2 [x1 - x3]_x, dA/dx3 = 1/2 [x2 - x1]_x ([w]_x d = w x d).
 //!
-//! **Cavity volume** (DESIGN.md section 4): V = 1/3 closed-surface integral of x . n over the
+//! **Cavity volume** (docs/design.md section 4): V = 1/3 closed-surface integral of x . n over the
 //! endocardium (normal out of the cavity, i.e. into the solid) plus lids over its openings. A flat
 //! triangle contributes 1/6 x1 . (x2 x x3). Each opening (a loop of boundary edges of the tagged
 //! surface) is closed by a fan of triangles to the mean of its loop nodes, so V and its exact

@@ -1,4 +1,4 @@
-/* circulation_c: the closed-loop 0D circulation of DESIGN.md section 3 (Gerach et al. 2021 with
+/* circulation_c: the closed-loop 0D circulation of docs/design.md section 3 (Gerach et al. 2021 with
  * Garcia 2005 / Mynard 2012 valves; parameters of the paper's tab:CircWholeHeartParameter and
  * tab:circInitial) written in plain C against our own minimal FMI 2.0 header, compiled with gcc.
  * It is NOT built by the project's export layer: it exists to show that `cosim` couples any FMU

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="circulation_c" guid="{c1a0c0de-0000-4000-8000-000000000001}"
-  description="Closed-loop 0D circulation (DESIGN.md section 3) in plain C, for swapping tests" generationTool="gcc, by hand"
+  description="Closed-loop 0D circulation (docs/design.md section 3) in plain C, for swapping tests" generationTool="gcc, by hand"
   variableNamingConvention="flat" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="circulation_c" canHandleVariableCommunicationStepSize="true" canInterpolateInputs="true"
     maxOutputDerivativeOrder="0" canGetAndSetFMUstate="true" canSerializeFMUstate="true" providesDirectionalDerivative="false"/>

@@ -1,5 +1,5 @@
 //! Land et al. 2015 cardiac mechanics benchmark, problems 1-3 (definitions in
-//! shared/reference/BENCHMARKS.md). All problems use the Guccione law (Usyk with alpha = 1, mu = C)
+//! docs/benchmarks.md). All problems use the Guccione law (Usyk with alpha = 1, mu = C)
 //! with a penalty volumetric term kappa/2 (ln J)^2 (the benchmark is incompressible):
 //! kappa = `kappa_factor` x max(C, pressure, T_a), 1000 by default, so that the volume change under
 //! the largest stress of the problem stays near 0.1%. That is kappa = 1000 C for problems 1 and 2,
@@ -36,7 +36,7 @@ pub struct Row {
 }
 
 /// Reference value and accepted range (mm).
-/// * Problems 1 and 2: the consensus values of BENCHMARKS.md (4.17; -26.5 / -28.2); the inter-code
+/// * Problems 1 and 2: the consensus values of docs/benchmarks.md (4.17; -26.5 / -28.2); the inter-code
 ///   spread at high resolution is about 0.5% (Land et al. 2015), so the accepted range is the
 ///   consensus value +- 1%.
 /// * Problem 3: the paper's consensus as quoted in finsberg/pulse issue #39 ("endocardial apex
