@@ -93,7 +93,7 @@ pub enum Predictor {
 /// How the coupled inputs run over a communication step [t, t+h].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InputHold {
-    /// Linear ramp from the accepted p(t) to the try p(t+h) (DESIGN.md section 2): second order
+    /// Linear ramp from the accepted p(t) to the try p(t+h) (docs/design.md section 2): second order
     /// for compliant chambers, but with a stiff chamber (a 3D wall whose step compliance is small
     /// against the blood inertance, L C / h^2 < 1/12) the interface mode has the eigenvalue
     /// -2 - sqrt(3) (docs/verification-lv3d.md, "Mechanism").

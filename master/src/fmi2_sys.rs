@@ -8,7 +8,7 @@
 //! platform of `fmi2TypesPlatform.h`: fmi2Boolean is C `int`, enums are C `int`, fmi2Byte is
 //! `char`, fmi2ValueReference is `unsigned int`.
 #![allow(non_camel_case_types, non_snake_case, non_upper_case_globals)]
-#![allow(clippy::unused_unit)]
+#![allow(clippy::unused_unit, clippy::too_many_arguments)]
 
 use std::ffi::{c_char, c_int, c_uint, c_void};
 
