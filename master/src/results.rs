@@ -1,4 +1,4 @@
-//! The results folder of a run (DESIGN.md section 5): `meta.toml`, `timeseries.csv`,
+//! The results folder of a run (docs/design.md section 5): `meta.toml`, `timeseries.csv`,
 //! `coupling.csv`, `diagnosis.txt`. `crate::run` writes it, `crate::report` and
 //! `crate::convergence` read it; neither needs the other.
 //!
