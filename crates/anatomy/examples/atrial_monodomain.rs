@@ -33,6 +33,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .map(ActivationCase::parse)
         .collect::<Result<_, _>>()?;
     let dt: f64 = args.get(4).map_or(Ok(0.02), |s| s.parse())?;
+    // simulated window (ms); default 1.6 x the eikonal's last atrial activation + 20 ms
+    let t_window: Option<f64> = args.get(5).map(|s| s.parse()).transpose()?;
+    // directory for the per-node times (atrial node, eikonal ms, monodomain ms)
+    let out_dir = args.get(6).map(std::path::PathBuf::from);
     let h = Heart::load(&path)?;
     let w = WholeHeartActivation::new(
         &h,
@@ -137,12 +141,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let t = Instant::now();
         let mut m = Monodomain::new(&mesh, cfg)?;
-        let t_end = 1.6 * eik.summary.atria_last * 1e3 + 20.0;
+        let t_end = t_window.unwrap_or(1.6 * eik.summary.atria_last * 1e3 + 20.0);
         while m.time_ms() < t_end {
             m.advance_to((m.time_ms() + 10.0).min(t_end))?;
         }
         let t_mono = t.elapsed().as_secs_f64();
         let lat = m.activation_times();
+        if let Some(d) = &out_dir {
+            std::fs::create_dir_all(d)?;
+            let mut csv = String::from("atrial_node,ep_node,t_eikonal_ms,t_monodomain_ms\n");
+            for (i, (&g, &tm)) in sub.node_global.iter().zip(lat).enumerate() {
+                let te = eik.ep_node_times[g as usize] * 1e3;
+                csv.push_str(&format!("{i},{g},{te},{tm}\n"));
+            }
+            std::fs::write(d.join(format!("{}_dt{dt}.csv", case.name())), csv)?;
+        }
         let (mut n, mut s1, mut s2, mut mx, mut only_e, mut only_m) = (0.0, 0.0, 0.0, 0.0f64, 0, 0);
         let mut last_m: f64 = 0.0;
         for (&g, &tm) in sub.node_global.iter().zip(lat) {

@@ -8,8 +8,11 @@
 //!   R = gap/2 + `pvi_margin`, gap the distance between the two ostia of the pair; a single closed
 //!   curve on the LA wall around both veins.
 //! * RL (roof line): the arc of the LA wall in the plane through the LA centre and the two superior
-//!   ostia, between them (over the roof). BL (posterior box) = RL plus the floor line between the two
-//!   inferior ostia; with the PVI rings it encloses the posterior wall.
+//!   ostia, between them (over the roof). BL (posterior box) = RL plus the floor line between the
+//!   inferior aspects of the two PVI rings (the arc in the plane through the LA centre and the two
+//!   inferior ostia moved down by the vein radius plus the ring radius); with the PVI rings it
+//!   encloses the posterior wall. Through the inferior ostia centres instead (`bl_floor = 0`) the
+//!   box of this LA, whose inferior veins sit at its equator, left IT at 0.71-0.78x tab:LASystole's.
 //! * MIL: the arc from the left inferior ostium to the lateral mitral annulus.
 //! * AL: the arc from the right superior ostium over the anterior roof to the anterior mitral annulus.
 //!
@@ -98,6 +101,9 @@ pub struct LesionParams {
     pub pvi_margin: f64,
     /// how far line ends are extended past the mitral annulus point (m)
     pub annulus_overshoot: f64,
+    /// where the BL floor line meets the PVI rings: 1 = at their lowest point (the ostium moved
+    /// down by the vein radius plus the ring radius), 0 = through the inferior ostia centres
+    pub bl_floor: f64,
 }
 
 impl Default for LesionParams {
@@ -108,6 +114,7 @@ impl Default for LesionParams {
             al_width: AL_WIDTH,
             pvi_margin: 3e-3,
             annulus_overshoot: 6e-3,
+            bl_floor: 1.0,
         }
     }
 }
@@ -154,7 +161,9 @@ pub fn place(
 
     // --- PVI: level set of the pair distance
     let mut pvi = vec![false; mesh.n_tets()];
-    for (a, b) in [("LSPV", "LIPV"), ("RSPV", "RIPV")] {
+    // ring radius beyond the ostium rim, per pair (left, right): where the BL floor line meets it
+    let mut ring_r = [0.0; 2];
+    for (k, (a, b)) in [("LSPV", "LIPV"), ("RSPV", "RIPV")].into_iter().enumerate() {
         let src = |name: &str| -> crate::Result<Vec<(u32, f64)>> {
             let v = ostium_nodes
                 .get(name)
@@ -175,6 +184,7 @@ pub fn place(
         s.extend(src(b)?);
         let d = multi_source_dijkstra(mesh, &adj, &s, 1.0);
         let r = 0.5 * gap + p.pvi_margin;
+        ring_r[k] = r;
         level_set_band(
             mesh,
             &in_la,
@@ -205,8 +215,17 @@ pub fn place(
     let mut rl = vec![false; mesh.n_tets()];
     arc_band(mesh, &in_la, c, o("LSPV"), o("RSPV"), hw, &mut rl);
     masks.push((Lesion::Rl, rl.clone()));
+    // BL floor: the inferior line joins the inferior aspects of the two PVI rings (the box's lower
+    // corners), not the inferior ostia centres, which on this LA sit at its equator; each end is
+    // the ostium moved down by the vein radius plus the ring radius (`bl_floor`: the fraction of
+    // that drop; 0 = the ostium centres), and the arc runs `BL_JOIN` rad into each ring
+    let floor_end = |name: &str, k: usize| {
+        let drop = p.bl_floor * (lm.vein(name).radius + ring_r[k]);
+        sub(o(name), scale(up, drop))
+    };
     let mut bl = rl;
-    arc_band(mesh, &in_la, c, o("LIPV"), o("RIPV"), hw, &mut bl);
+    let (fl, fr) = (floor_end("LIPV", 0), floor_end("RIPV", 1));
+    arc_band_ext(mesh, &in_la, c, fl, fr, hw, BL_JOIN, &mut bl);
     masks.push((Lesion::Bl, bl));
     let mut mil = vec![false; mesh.n_tets()];
     arc_band(mesh, &in_la, c, o("LIPV"), m_lat, hw, &mut mil);
@@ -265,6 +284,9 @@ fn arc_band(
 ) {
     arc_band_ext(mesh, keep, c, p, q, hw, 0.0, out)
 }
+
+/// Angle (rad) by which the BL floor line runs past its ends into the PVI rings (about 2.5 mm).
+const BL_JOIN: f64 = 0.1;
 
 /// Angle (rad) by which each arc of the kinked AL extends past its ends (about 4 mm on this LA).
 const AL_JOIN: f64 = 0.15;

@@ -287,3 +287,32 @@ fn bad_input_is_rejected_naming_the_key() {
     let e = level0().run(&c).unwrap_err().to_string();
     assert!(e.contains("scar"), "{e}");
 }
+
+/// The nine cases of tab:LASystole on the default mesh and EP level 1 (what the study uses): AT and
+/// IT within 20 % of the paper's. AT is calibrated (the PVI and AL widths), and so is the BL floor
+/// line's placement (at the inferior aspects of the PVI rings); this pins those calibrations, it
+/// does not verify them.
+#[test]
+fn default_mesh_fractions_within_20_percent_of_tab_lasystole() {
+    let h = Heart::load(anatomy::meshes_dir().join("heart_default.msh")).unwrap();
+    let w = WholeHeartActivation::new(&h, ActivationOptions::default()).unwrap();
+    for case in ActivationCase::study_cases().into_iter().skip(1) {
+        let (at, it) = case.paper_at_it().unwrap();
+        let s = w.run(&case).unwrap().summary;
+        let (at_m, it_m) = (100.0 * s.at, 100.0 * s.it);
+        eprintln!(
+            "{}: AT {at_m:.2} (paper {at}), IT {it_m:.2} (paper {it})",
+            case.name()
+        );
+        assert!(
+            (at_m / at - 1.0).abs() < 0.2,
+            "{}: AT {at_m:.2} vs {at}",
+            case.name()
+        );
+        assert!(
+            (it_m / it - 1.0).abs() < 0.2,
+            "{}: IT {it_m:.2} vs {it}",
+            case.name()
+        );
+    }
+}
