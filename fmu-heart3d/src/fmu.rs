@@ -21,6 +21,11 @@ const VR_V: u32 = 10;
 const VR_E: u32 = 20;
 /// Long-axis shortening of a 3D LV (the AVPD analogue, `crate::solid`).
 const VR_AVPD: u32 = 40;
+/// Four-chamber body (`crate::fourchamber`): mitral / tricuspid AVPD, ablated / inactive tissue.
+const VR_AVPD_MITRAL: u32 = 41;
+const VR_AVPD_TRICUSPID: u32 = 42;
+const VR_AT_PCT: u32 = 43;
+const VR_IT_PCT: u32 = 44;
 const VR_SCENE: u32 = 30;
 const VR_T_CYCLE: u32 = 31;
 /// The co-simulation's results folder (issue 16): the 3D chambers write into its `lv3d/`.
@@ -84,6 +89,30 @@ fn info() -> &'static ModelInfo {
             VR_AVPD,
             "mm",
             "long-axis shortening of a 3D LV (base clamped: endocardial apex displacement towards the base); 0 for a lumped LV",
+        ));
+        v.push(Variable::output(
+            "AVPD_Mitral",
+            VR_AVPD_MITRAL,
+            "mm",
+            "four-chamber body: mean displacement of the mitral annulus along the LV long axis (apex to base positive) since the initial state (fig:AVPD); 0 without the body",
+        ));
+        v.push(Variable::output(
+            "AVPD_Tricuspid",
+            VR_AVPD_TRICUSPID,
+            "mm",
+            "four-chamber body: mean displacement of the tricuspid annulus along the LV long axis since the initial state; 0 without the body",
+        ));
+        v.push(Variable::output(
+            "AT_pct",
+            VR_AT_PCT,
+            "1",
+            "four-chamber body: ablated tissue, in percent (dimensionless), (lesions and scar) of the case, of the LA volume (anatomy::case_activation); 0 without the body",
+        ));
+        v.push(Variable::output(
+            "IT_pct",
+            VR_IT_PCT,
+            "1",
+            "four-chamber body: inactive tissue, in percent (dimensionless), (ablated or never reached), of the LA volume; 0 without the body",
         ));
         v.push(Variable::string_parameter("scene", VR_SCENE, "", "heart scene file (TOML, [heart] table); empty: four lumped chambers"));
         v.push(Variable::fixed_parameter("t_cycle", VR_T_CYCLE, 1.2, "s", "heart cycle length").positive());
@@ -183,6 +212,9 @@ impl HeartFmu {
                     spec.output = Some(Path::new(self.results_dir.trim()).join("lv3d"));
                 }
             }
+            if let Some(b) = &mut s.body {
+                b.output = Some(Path::new(self.results_dir.trim()).join("fourchamber"));
+            }
         }
         s.check().map_err(|(k, m)| {
             format!("heart scene (with the FMU parameters set): heart.{k}: {m}")
@@ -238,13 +270,19 @@ impl FmuModel for HeartFmu {
                 .map(|p| p.display().to_string())
                 .unwrap_or("built-in default".into()),
             scene.cycle_length,
-            if scene.has_solid() {
+            if scene.body.is_some() {
+                "four-chamber 3D body: activation, unloading, EDPVR and inflation"
+            } else if scene.has_solid() {
                 "3D LV: unloading and inflation"
             } else {
                 "all chambers lumped"
             }
         ));
-        self.heart = Some(Heart::try_new(scene, self.start_time, self.p)?);
+        let heart = Heart::try_new(scene, self.start_time, self.p)?;
+        for line in heart.take_log() {
+            ctx.logger.info(&line);
+        }
+        self.heart = Some(heart);
         Ok(())
     }
 
@@ -272,6 +310,13 @@ impl FmuModel for HeartFmu {
         }
         if vr == VR_AVPD {
             return Ok(heart.long_axis_shortening());
+        }
+        match vr {
+            VR_AVPD_MITRAL => return Ok(heart.avpd().0),
+            VR_AVPD_TRICUSPID => return Ok(heart.avpd().1),
+            VR_AT_PCT => return Ok(heart.at_it_pct().0),
+            VR_IT_PCT => return Ok(heart.at_it_pct().1),
+            _ => {}
         }
         if (VR_E..VR_E + 4).contains(&vr) {
             return Ok(heart.elastance((vr - VR_E) as usize));
@@ -341,10 +386,10 @@ impl FmuModel for HeartFmu {
         if let Err(e) = heart.step(t, h) {
             heart.state = saved;
             // a 3D chamber's Newton failure is numerical: the master may halve the step
-            if e.starts_with("3D LV: Newmark") {
-                return Err(StepError::Discard(e));
+            if e.recoverable {
+                return Err(StepError::Discard(e.message));
             }
-            return Err(StepError::Error(e));
+            return Err(StepError::Error(e.message));
         }
         self.p = heart.state.p;
         self.dp = [0.0; 4];

@@ -8,6 +8,7 @@
 //! entries 1/E(t+h). The sensitivity matrix is kept full (4 x 4): 3D chambers (issue 5) couple
 //! neighbours through shared walls. The state is plain data (no pointers), so it serializes.
 
+use crate::fourchamber::{BodyError, FourChamber, fmi_indices};
 use crate::scene::{Chamber, ChamberModel, HeartScene};
 use crate::solid::SolidLv;
 use std::sync::{Arc, Mutex};
@@ -28,7 +29,8 @@ pub struct HeartState {
     /// pending). dV/dp of a 3D step costs a tangent assembly and factorization: it is computed
     /// when the master asks for directional derivatives ([`Heart::resolve_dvdp`]).
     pub lv_dvdp_pending: f64,
-    /// Mechanical state (u, v, a, t, loads) of the 3D LV, if any (`crate::solid`).
+    /// Mechanical state (u, v, a, t, loads) of the 3D LV (`crate::solid`) or of the four-chamber
+    /// body (`crate::fourchamber`; then `lv_dvdp_pending` is that of its N x N dV/dp), if any.
     pub solid: Option<mechanics::State>,
 }
 
@@ -91,6 +93,48 @@ pub struct Heart {
     /// The 3D LV's solver (a workspace: its mutable state lives in `state.solid`, so clones
     /// share it safely).
     pub solid: Option<Arc<Mutex<SolidLv>>>,
+    /// The four-chamber body's solver (same arrangement: its state lives in `state.solid`).
+    pub body: Option<Arc<Mutex<FourChamber>>>,
+}
+
+/// A failed step: `recoverable` when it is numerical (a Newton failure: the master may retry
+/// with a smaller step; fmi2Discard), else a hard error.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepFailure {
+    pub recoverable: bool,
+    pub message: String,
+}
+
+impl std::fmt::Display for StepFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.message)
+    }
+}
+
+impl From<String> for StepFailure {
+    fn from(message: String) -> Self {
+        // the 3D LV's Newton failures are numerical
+        let recoverable = message.starts_with("3D LV: Newmark");
+        Self {
+            recoverable,
+            message,
+        }
+    }
+}
+
+impl From<BodyError> for StepFailure {
+    fn from(e: BodyError) -> Self {
+        match e {
+            BodyError::Recoverable(message) => Self {
+                recoverable: true,
+                message,
+            },
+            BodyError::Fatal(message) => Self {
+                recoverable: false,
+                message,
+            },
+        }
+    }
 }
 
 impl Heart {
@@ -114,6 +158,7 @@ impl Heart {
                 solid: None,
             },
             solid: None,
+            body: None,
         };
         h.evaluate(t0, p0);
         if let ChamberModel::Solid(spec) = &h.scene.chambers[0] {
@@ -124,7 +169,32 @@ impl Heart {
             h.state.solid = Some(st.state);
             h.solid = Some(Arc::new(Mutex::new(lv)));
         }
+        if let Some(spec) = &h.scene.body {
+            let mut b = FourChamber::new((**spec).clone())?;
+            let idx = fmi_indices(&spec.chambers);
+            let p: Vec<f64> = idx.iter().map(|&i| p0[i]).collect();
+            let (st, v, c) = b.initial_state(&p, t0)?;
+            for (a, &i) in idx.iter().enumerate() {
+                h.state.v[i] = v[a];
+                for (k, &j) in idx.iter().enumerate() {
+                    h.state.dvdp[i * 4 + j] = c[a][k];
+                }
+            }
+            h.state.solid = Some(st);
+            h.body = Some(Arc::new(Mutex::new(b)));
+        }
         Ok(h)
+    }
+
+    /// Progress lines of the initialization (for the FMI logger), taken once.
+    pub fn take_log(&self) -> Vec<String> {
+        match &self.body {
+            Some(b) => b
+                .lock()
+                .map(|mut b| std::mem::take(&mut b.log))
+                .unwrap_or_default(),
+            None => vec![],
+        }
     }
 
     fn evaluate(&mut self, t: f64, p: [f64; 4]) {
@@ -136,31 +206,27 @@ impl Heart {
                     self.state.v[i] = l.volume(p[i], t, period);
                     self.state.dvdp[i * 4 + i] = l.compliance(t, period);
                 }
-                ChamberModel::Solid(_) => {}
+                ChamberModel::Solid(_) | ChamberModel::Body => {}
             }
         }
     }
 
     /// Advance over [t, t + h]; `t` must be the current time.
-    pub fn step(&mut self, t: f64, h: f64) -> Result<(), String> {
+    pub fn step(&mut self, t: f64, h: f64) -> Result<(), StepFailure> {
         let s = &self.state;
         if (t - s.t).abs() > 1e-9 * (1.0 + t.abs()) {
-            return Err(format!(
-                "doStep at t = {t} s but the heart is at t = {} s",
-                s.t
-            ));
+            return Err(format!("doStep at t = {t} s but the heart is at t = {} s", s.t).into());
         }
         if !(h > 0.0 && h.is_finite()) {
-            return Err(format!("step size must be > 0, got {h}"));
+            return Err(format!("step size must be > 0, got {h}").into());
         }
         let p_end: [f64; 4] = std::array::from_fn(|i| s.p[i] + h * s.dp[i]);
         if let Some(i) = p_end.iter().position(|x| !x.is_finite()) {
-            return Err(format!(
-                "p_{} is not finite ({})",
-                Chamber::ALL[i].name(),
-                p_end[i]
-            ));
+            return Err(
+                format!("p_{} is not finite ({})", Chamber::ALL[i].name(), p_end[i]).into(),
+            );
         }
+        let saved = self.state.clone();
         let (v_lv, dvdp_lv, pending) = (
             self.state.v[0],
             self.state.dvdp[0],
@@ -192,7 +258,31 @@ impl Heart {
                     self.state.v[0] = v_lv;
                     self.state.dvdp[0] = dvdp_lv;
                     self.state.lv_dvdp_pending = pending;
-                    return Err(e);
+                    return Err(e.into());
+                }
+            }
+        }
+        if let (Some(b), Some(from)) = (&self.body, &self.state.solid) {
+            let mut b = b
+                .lock()
+                .map_err(|_| "four-chamber solver poisoned".to_string())?;
+            let idx = fmi_indices(&b.spec.chambers);
+            let p: Vec<f64> = idx.iter().map(|&i| p_end[i]).collect();
+            match b.step(from, h, &p) {
+                Ok((st, v)) => {
+                    for (a, &i) in idx.iter().enumerate() {
+                        self.state.v[i] = v[a];
+                        // the previous step's dV/dp until asked for
+                        for &j in &idx {
+                            self.state.dvdp[i * 4 + j] = saved.dvdp[i * 4 + j];
+                        }
+                    }
+                    self.state.lv_dvdp_pending = h;
+                    self.state.solid = Some(st);
+                }
+                Err(e) => {
+                    self.state = saved;
+                    return Err(e.into());
                 }
             }
         }
@@ -205,6 +295,22 @@ impl Heart {
     /// Compute a pending dV/dp of the last 3D LV step (no-op otherwise).
     pub fn resolve_dvdp(&mut self) -> Result<(), String> {
         let h = self.state.lv_dvdp_pending;
+        if h > 0.0
+            && let (Some(b), Some(st)) = (&self.body, &self.state.solid)
+        {
+            let mut b = b
+                .lock()
+                .map_err(|_| "four-chamber solver poisoned".to_string())?;
+            let c = b.dvdp(st)?;
+            let idx = fmi_indices(&b.spec.chambers);
+            for (a, &i) in idx.iter().enumerate() {
+                for (k, &j) in idx.iter().enumerate() {
+                    self.state.dvdp[i * 4 + j] = c[a][k];
+                }
+            }
+            self.state.lv_dvdp_pending = 0.0;
+            return Ok(());
+        }
         if h > 0.0
             && let (Some(lv), Some(st)) = (&self.solid, &self.state.solid)
         {
@@ -226,6 +332,26 @@ impl Heart {
         }
     }
 
+    /// (mitral, tricuspid) AVPD of the four-chamber body (mm, towards the base positive,
+    /// relative to the initial state); 0 without one.
+    pub fn avpd(&self) -> (f64, f64) {
+        match (&self.body, &self.state.solid) {
+            (Some(b), Some(st)) => b.lock().map(|b| b.avpd(st)).unwrap_or((f64::NAN, f64::NAN)),
+            _ => (0.0, 0.0),
+        }
+    }
+
+    /// Ablated and inactive tissue (%) of the four-chamber case; 0 without a body.
+    pub fn at_it_pct(&self) -> (f64, f64) {
+        match &self.body {
+            Some(b) => b
+                .lock()
+                .map(|b| (b.at_pct, b.it_pct))
+                .unwrap_or((f64::NAN, f64::NAN)),
+            None => (0.0, 0.0),
+        }
+    }
+
     /// Elastance E(t) of chamber `i` at the current time. Lumped: its law's E(t). 3D: the
     /// equivalent lumped elastance p / (V - V0) with V0 the lumped law's unstressed volume of the
     /// same chamber (`Chamber::default_lumped`, 5 mL for the LV): the elastance a lumped chamber
@@ -235,7 +361,7 @@ impl Heart {
     pub fn elastance(&self, i: usize) -> f64 {
         match &self.scene.chambers[i] {
             ChamberModel::Lumped(l) => l.elastance(self.state.t, self.scene.cycle_length),
-            ChamberModel::Solid(_) => {
+            ChamberModel::Solid(_) | ChamberModel::Body => {
                 let v0 = Chamber::ALL[i].default_lumped().v0;
                 self.state.p[i] / (self.state.v[i] - v0).max(1.0)
             }

@@ -5,8 +5,10 @@
 //! - [`scene`]: the `[heart]` table of a scene file: which chamber runs which model.
 //! - [`heart`]: the stepper that advances all chambers over a communication step.
 //! - [`solid`]: the 3D left ventricle (mechanics, unloading, outputs; issue 5).
+//! - [`fourchamber`]: the four-chamber 3D body over `crates/heart` (issue 12).
 
 pub mod fmu;
+pub mod fourchamber;
 pub mod heart;
 pub mod lumped;
 pub mod scene;

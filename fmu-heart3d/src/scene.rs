@@ -16,7 +16,10 @@
 //! T_R = 0.15                    # s, relaxation
 //! ```
 //!
-//! A lumped-only scene loads no mesh. Every table rejects unknown keys; errors name the file,
+//! With `heart.mesh` set (the synthetic four-chamber mesh), every chamber with `model = "3d"` is
+//! a cavity of one four-chamber body (`crate::fourchamber`, its keys `heart.lesions`,
+//! `heart.scar`, `heart.atria`, `heart.case_activation`, `heart.solid`); without it only the LV can
+//! be 3D (the ellipsoid of `crate::solid`). A lumped-only scene loads no mesh. Every table rejects unknown keys; errors name the file,
 //! the key and the allowed range.
 
 use crate::lumped::LumpedChamber;
@@ -75,6 +78,8 @@ pub enum ChamberModel {
     /// 3D finite-element chamber (`crate::solid`; LV only so far, `model = "3d"` with a
     /// `[heart.LV.solid]` table).
     Solid(Box<crate::solid::SolidSpec>),
+    /// A cavity of the four-chamber body (`heart.mesh`, [`HeartScene::body`]).
+    Body,
 }
 
 /// A checked heart scene.
@@ -85,6 +90,8 @@ pub struct HeartScene {
     pub cycle_length: f64,
     /// Indexed like [`Chamber::ALL`].
     pub chambers: [ChamberModel; 4],
+    /// The four-chamber body of the `ChamberModel::Body` chambers.
+    pub body: Option<Box<crate::fourchamber::FourChamberSpec>>,
 }
 
 impl Default for HeartScene {
@@ -93,6 +100,7 @@ impl Default for HeartScene {
             source: None,
             cycle_length: 1.2,
             chambers: Chamber::ALL.map(|c| ChamberModel::Lumped(c.default_lumped())),
+            body: None,
         }
     }
 }
@@ -114,6 +122,13 @@ struct HeartTable {
     la: Option<ChamberTable>,
     #[serde(rename = "RA")]
     ra: Option<ChamberTable>,
+    /// the four-chamber mesh (crate::fourchamber) and its tables
+    mesh: Option<String>,
+    lesions: Option<String>,
+    scar: Option<crate::fourchamber::ScarTable>,
+    atria: Option<crate::fourchamber::AtriaTable>,
+    case_activation: Option<crate::fourchamber::CaseActivationTable>,
+    solid: Option<crate::fourchamber::BodyTable>,
 }
 
 #[allow(non_snake_case)]
@@ -177,6 +192,16 @@ impl HeartScene {
                         ));
                     }
                 }
+                "3d" if h.mesh.is_some() => {
+                    if t.solid.is_some() {
+                        return Err(err(
+                            &format!("{}.solid", ch.name()),
+                            "the [solid] table belongs to the LV ellipsoid; with heart.mesh the body's numerics are [heart.solid]".into(),
+                        ));
+                    }
+                    s.chambers[i] = ChamberModel::Body;
+                    continue;
+                }
                 "3d" if ch == Chamber::LV => {
                     let spec = crate::solid::SolidSpec::from_table(
                         &t.solid.clone().unwrap_or_default(),
@@ -190,7 +215,9 @@ impl HeartScene {
                 m => {
                     return Err(err(
                         &format!("{}.model", ch.name()),
-                        format!("{m:?}; allowed: \"lumped\", \"3d\" (LV only)"),
+                        format!(
+                            "{m:?}; allowed: \"lumped\", \"3d\" (LV only, or any chamber with heart.mesh)"
+                        ),
                     ));
                 }
             }
@@ -208,6 +235,52 @@ impl HeartScene {
             set(t.T_R, &mut l.dur_r);
             s.chambers[i] = ChamberModel::Lumped(l);
         }
+        let body: Vec<crate::fourchamber::Chamber3d> = Chamber::ALL
+            .iter()
+            .zip(&s.chambers)
+            .filter(|(_, m)| matches!(m, ChamberModel::Body))
+            .map(|(c, _)| crate::fourchamber::chamber3d(*c))
+            .collect();
+        match &h.mesh {
+            Some(mesh) => {
+                if body.is_empty() {
+                    return Err(err(
+                        "mesh",
+                        "no chamber has model = \"3d\": the four-chamber body needs at least one"
+                            .into(),
+                    ));
+                }
+                let tables = crate::fourchamber::Tables {
+                    mesh,
+                    lesions: h.lesions.as_deref(),
+                    scar: h.scar.as_ref(),
+                    atria: h.atria.as_ref(),
+                    case_activation: h.case_activation.as_ref(),
+                    solid: h.solid.as_ref(),
+                };
+                let spec = crate::fourchamber::FourChamberSpec::from_tables(
+                    &tables,
+                    body,
+                    path.parent(),
+                    s.cycle_length,
+                )
+                .map_err(|(k, m)| err(&k, m))?;
+                s.body = Some(Box::new(spec));
+            }
+            None => {
+                for (k, set) in [
+                    ("lesions", h.lesions.is_some()),
+                    ("scar", h.scar.is_some()),
+                    ("atria", h.atria.is_some()),
+                    ("case_activation", h.case_activation.is_some()),
+                    ("solid", h.solid.is_some()),
+                ] {
+                    if set {
+                        return Err(err(k, "needs heart.mesh (the four-chamber body)".into()));
+                    }
+                }
+            }
+        }
         s.check().map_err(|(k, m)| err(&k, m))?;
         Ok(s)
     }
@@ -216,7 +289,7 @@ impl HeartScene {
     pub fn has_solid(&self) -> bool {
         self.chambers
             .iter()
-            .any(|c| matches!(c, ChamberModel::Solid(_)))
+            .any(|c| matches!(c, ChamberModel::Solid(_) | ChamberModel::Body))
     }
 
     /// Range checks of every chamber; returns (key below `heart.`, message).

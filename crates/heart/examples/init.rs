@@ -22,7 +22,30 @@ fn main() {
     let body = HeartBody::load(&path, &BodyConfig::default()).unwrap();
     let p = heart::unload::diastatic_pressures(&body);
     let w = Instant::now();
-    let un = heart::unload::unload(&body, &p, tol, 30, 4).unwrap();
+    let un = heart::unload::unload_with(
+        &body.mesh.nodes,
+        &body.mesh.tets,
+        &p,
+        tol,
+        30,
+        4,
+        |x| Ok(HeartSolid::with_reference(body.clone(), x)?.problem),
+        |h| {
+            eprintln!(
+                "  iterate: error {:.3e} m, w {:.3}, min vol ratio {:.3}, {} Newton its, V_ref {:?} mL ({:.0} s)",
+                h.error,
+                h.relaxation,
+                h.min_volume_ratio,
+                h.newton_iterations,
+                h.reference_volumes
+                    .iter()
+                    .map(|v| (v * 1e6 * 100.0).round() / 100.0)
+                    .collect::<Vec<_>>(),
+                w.elapsed().as_secs_f64()
+            )
+        },
+    )
+    .unwrap();
     for (k, h) in un.history.iter().enumerate() {
         eprintln!(
             "unloading iterate {k}: error {:.3e} m, reference volumes {:?} mL, {} Newton iterations",

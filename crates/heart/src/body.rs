@@ -105,6 +105,9 @@ pub struct BodyConfig {
     /// scar: mu and alpha of the myocardium times these (paper: 2 and 5)
     pub scar_mu_factor: f64,
     pub scar_alpha_factor: f64,
+    /// scar keeps the myocardium's orthotropic b (true) or takes the paper's isotropic
+    /// b = (1, 1, 1, 0.5, 0.5, 0.5) (false, default)
+    pub scar_anisotropic: bool,
     /// lesion tets (one flag per tet of the mesh; None: control case)
     pub lesions: Option<Vec<bool>>,
     /// epicardium-pericardium contact (None: no contact term)
@@ -120,6 +123,7 @@ impl Default for BodyConfig {
             chambers: Chamber::ALL.to_vec(),
             scar_mu_factor: 2.0,
             scar_alpha_factor: 5.0,
+            scar_anisotropic: false,
             lesions: None,
             contact: Some(ContactParams::default()),
             formulation: Formulation::P1,
@@ -220,7 +224,18 @@ pub fn myocardium() -> Usyk {
 
 /// Scar law: the myocardium's mu and alpha times the factors, isotropic b of the paper.
 pub fn scar(mu_factor: f64, alpha_factor: f64) -> Usyk {
+    scar_with(mu_factor, alpha_factor, false)
+}
+
+/// Scar law; `anisotropic` keeps the myocardium's b instead of the isotropic one.
+pub fn scar_with(mu_factor: f64, alpha_factor: f64, anisotropic: bool) -> Usyk {
     let m = Usyk::myocardium();
+    if anisotropic {
+        let mut s = m;
+        s.mu *= mu_factor;
+        s.alpha *= alpha_factor;
+        return s;
+    }
     let kappa = match m.vol {
         Some(Volumetric::LogSquared { kappa }) => kappa,
         _ => 1e6,
@@ -387,7 +402,11 @@ impl HeartBody {
                 mesh.region_names.insert(tag, "scar".into());
                 materials.insert(
                     tag,
-                    passive(Law::Usyk(scar(cfg.scar_mu_factor, cfg.scar_alpha_factor))),
+                    passive(Law::Usyk(scar_with(
+                        cfg.scar_mu_factor,
+                        cfg.scar_alpha_factor,
+                        cfg.scar_anisotropic,
+                    ))),
                 );
                 scar_region = Some(tag);
             }

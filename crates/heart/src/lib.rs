@@ -10,6 +10,8 @@
 //!   springs on the normal gap with the paper's smoothed g(d), exact gradient and Hessian.
 //! * [`solid`]: [`solid::HeartSolid`], the body's `MechanicsProblem` with N cavities: volumes,
 //!   the N x N dV/dp, static inflation, Newmark steps with per-chamber active tension, AVPD.
+//! * [`dynamics`]: [`dynamics::Stepper`], the N-cavity Newmark / generalized-alpha step by
+//!   exact Newton with a lagged LDL^T preconditioning GMRES, and its exact N x N dV/dp.
 //! * [`unload`]: backward-displacement unloading of all cavities together (Marx et al. 2021),
 //!   the EDPVR of each chamber.
 //! * [`activation`]: per-tet activation times of a case from `anatomy::case_activation`.
@@ -26,6 +28,7 @@
 pub mod activation;
 pub mod body;
 pub mod contact;
+pub mod dynamics;
 pub mod solid;
 pub mod unload;
 

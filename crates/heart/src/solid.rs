@@ -150,3 +150,14 @@ impl HeartSolid {
         )
     }
 }
+
+impl HeartSolid {
+    /// The step solver of [`crate::dynamics`] for this solid's cavities.
+    pub fn stepper(
+        &mut self,
+        opts: crate::dynamics::StepOptions,
+    ) -> Result<crate::dynamics::Stepper> {
+        let surfaces = self.body.problem.bcs.pressure_surfaces.clone();
+        crate::dynamics::Stepper::new(&mut self.problem, &surfaces, opts)
+    }
+}

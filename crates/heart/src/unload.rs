@@ -10,6 +10,10 @@
 //! stopped when max_a |X_k + u_k - x*| < tol. Each iterate builds the solid on X_k; the inflation
 //! starts from the displacement the iterate aims at, x* - X_k (one Newton solve at full pressure),
 //! with load stepping from zero as the fallback.
+//!
+//! Guard: the relaxed update must leave every reference tet with at least `MIN_VOLUME_RATIO` of
+//! its volume in x* (an inverted or collapsed reference tet has a negative or vanishing stiffness
+//! and no load step converges on it); otherwise w is halved (at most 8 times).
 
 use crate::body::HeartBody;
 use crate::solid::HeartSolid;
@@ -23,6 +27,32 @@ pub struct UnloadIterate {
     /// cavity volumes of X_k (m^3)
     pub reference_volumes: Vec<f64>,
     pub newton_iterations: usize,
+    /// the relaxation factor w_k applied after this iterate (NaN for the last)
+    pub relaxation: f64,
+    /// min over tets of vol(X_k) / vol(x*)
+    pub min_volume_ratio: f64,
+}
+
+/// Smallest allowed vol(X) / vol(x*) of a reference tet in the unloading iteration.
+pub const MIN_VOLUME_RATIO: f64 = 0.25;
+
+/// min over `tets` of the signed volume in `x` over that in `target`.
+pub fn min_volume_ratio(tets: &[[u32; 4]], x: &[[f64; 3]], target: &[[f64; 3]]) -> f64 {
+    let vol = |p: &[[f64; 3]], t: &[u32; 4]| {
+        let a = p[t[0] as usize];
+        let d: Vec<[f64; 3]> = (1..4)
+            .map(|i| {
+                let b = p[t[i] as usize];
+                [b[0] - a[0], b[1] - a[1], b[2] - a[2]]
+            })
+            .collect();
+        d[0][0] * (d[1][1] * d[2][2] - d[1][2] * d[2][1])
+            - d[0][1] * (d[1][0] * d[2][2] - d[1][2] * d[2][0])
+            + d[0][2] * (d[1][0] * d[2][1] - d[1][1] * d[2][0])
+    };
+    tets.iter()
+        .map(|t| vol(x, t) / vol(target, t))
+        .fold(f64::INFINITY, f64::min)
 }
 
 #[derive(Debug, Clone)]
@@ -63,9 +93,16 @@ pub fn unload(
     max_iter: usize,
     n_load_steps: usize,
 ) -> Result<Unloaded> {
-    unload_with(&body.mesh.nodes, p, tol_m, max_iter, n_load_steps, |x| {
-        Ok(HeartSolid::with_reference(body.clone(), x)?.problem)
-    })
+    unload_with(
+        &body.mesh.nodes,
+        &body.mesh.tets,
+        p,
+        tol_m,
+        max_iter,
+        n_load_steps,
+        |x| Ok(HeartSolid::with_reference(body.clone(), x)?.problem),
+        |_| {},
+    )
     .map_err(|e| match e {
         HeartError::Invalid { msg, .. } => HeartError::Invalid {
             file: body.file.display().to_string(),
@@ -76,14 +113,17 @@ pub fn unload(
 }
 
 /// The unloading iteration for any body: `make(X)` builds the problem with reference nodes X and
-/// the cavities in the order of `p`; `target` is the loaded (input) geometry.
+/// the cavities in the order of `p`; `target` is the loaded (input) geometry, `tets` the mesh's
+/// tets (for the guard); `observe` sees each iterate as it is done (progress logs).
 pub fn unload_with(
     target: &[[f64; 3]],
+    tets: &[[u32; 4]],
     p: &[f64],
     tol_m: f64,
     max_iter: usize,
     n_load_steps: usize,
     make: impl Fn(Vec<[f64; 3]>) -> Result<MechanicsProblem>,
+    mut observe: impl FnMut(&UnloadIterate),
 ) -> Result<Unloaded> {
     let target = target.to_vec();
     let mut x = target.clone();
@@ -112,7 +152,8 @@ pub fn unload_with(
                 prob = make(x.clone())?;
                 prob.solve_static(&loads, n_load_steps).map_err(|e| {
                     invalid(format!(
-                        "unloading iterate {k}: inflation to {p:?} Pa failed: {e}"
+                        "unloading iterate {k}: inflation to {p:?} Pa failed: {e} (history: {})",
+                        summary(&history)
                     ))
                 })?
             }
@@ -128,8 +169,11 @@ pub fn unload_with(
             error: err,
             reference_volumes: v_ref,
             newton_iterations: rep.iterations,
+            relaxation: f64::NAN,
+            min_volume_ratio: min_volume_ratio(tets, &x, &target),
         });
         if err < tol_m {
+            observe(history.last().unwrap());
             return Ok(Unloaded {
                 nodes: x,
                 u,
@@ -147,11 +191,29 @@ pub fn unload_with(
                 w = (-w * num / dd).clamp(0.2, 4.0);
             }
         }
-        for (a, xa) in x.iter_mut().enumerate() {
-            for i in 0..3 {
-                xa[i] += w * r[3 * a + i];
+        let mut wk = w;
+        let mut xn = x.clone();
+        for _ in 0..=8 {
+            for (a, xa) in xn.iter_mut().enumerate() {
+                for i in 0..3 {
+                    xa[i] = x[a][i] + wk * r[3 * a + i];
+                }
             }
+            if min_volume_ratio(tets, &xn, &target) >= MIN_VOLUME_RATIO {
+                break;
+            }
+            wk *= 0.5;
         }
+        if min_volume_ratio(tets, &xn, &target) < MIN_VOLUME_RATIO {
+            return Err(invalid(format!(
+                "unloading iterate {k}: every relaxed update collapses a reference tet below {MIN_VOLUME_RATIO} of its volume (history: {})",
+                summary(&history)
+            )));
+        }
+        w = wk;
+        x = xn;
+        history.last_mut().unwrap().relaxation = w;
+        observe(history.last().unwrap());
         guess = Some(
             (0..3 * x.len())
                 .map(|d| target[d / 3][d % 3] - x[d / 3][d % 3])
@@ -160,9 +222,22 @@ pub fn unload_with(
         prev_r = Some(r);
     }
     Err(invalid(format!(
-        "unloading did not reach {tol_m:e} m in {max_iter} iterations (errors {:?})",
-        history.iter().map(|h| h.error).collect::<Vec<_>>()
+        "unloading did not reach {tol_m:e} m in {max_iter} iterations (history: {})",
+        summary(&history)
     )))
+}
+
+fn summary(h: &[UnloadIterate]) -> String {
+    h.iter()
+        .enumerate()
+        .map(|(k, i)| {
+            format!(
+                "{k}: error {:.3e} m, w {:.3}, min vol ratio {:.3}, {} its",
+                i.error, i.relaxation, i.min_volume_ratio, i.newton_iterations
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// One point of the EDPVR: the load fraction, the pressures (Pa) and volumes (m^3) per cavity.

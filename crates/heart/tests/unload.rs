@@ -14,11 +14,20 @@ fn unload_then_inflate_returns_to_the_input_geometry() {
     let target = common::block_with_holes();
     let p = [8.0 * MMHG, 4.0 * MMHG, 8.0 * MMHG, 4.0 * MMHG];
     let tol = 1e-8;
-    let un = unload_with(&target.nodes, &p, tol, 40, 4, |x| {
-        let mut m = target.clone();
-        m.nodes = x;
-        Ok(common::problem_on(m))
-    })
+    let un = unload_with(
+        &target.nodes,
+        &target.tets,
+        &p,
+        tol,
+        40,
+        4,
+        |x| {
+            let mut m = target.clone();
+            m.nodes = x;
+            Ok(common::problem_on(m))
+        },
+        |_| {},
+    )
     .unwrap();
     eprintln!(
         "unloading errors: {:?}",

@@ -59,6 +59,11 @@ pub fn problem() -> MechanicsProblem {
 
 /// The block problem on mesh `m` (e.g. with other reference nodes).
 pub fn problem_on(m: fem::TetMesh) -> MechanicsProblem {
+    problem_with(m, Default::default())
+}
+
+/// The block problem on mesh `m` with Newmark / Rayleigh parameters `dynamics`.
+pub fn problem_with(m: fem::TetMesh, dynamics: mechanics::Dynamics) -> MechanicsProblem {
     let mut materials = BTreeMap::new();
     materials.insert(
         1,
@@ -77,7 +82,7 @@ pub fn problem_on(m: fem::TetMesh) -> MechanicsProblem {
             springs: None,
         },
         active_form: mechanics::active::ActiveForm::OverLambdaSquared,
-        dynamics: Default::default(),
+        dynamics,
         newton: mechanics::NewtonOptions {
             rtol: 1e-12,
             atol: 1e-16,

@@ -1,0 +1,739 @@
+//! The time step of the four-chamber solid with N cavities: Newmark (paper
+//! eq:UpdateDisplacement..eq:UpdateAcceleration) or Chung-Hulbert generalized-alpha in the
+//! force-averaged form that the coupled 3D LV uses (docs/verification-lv3d.md, "Mechanism"), with
+//! Rayleigh mass damping alpha1 M, solved by exact Newton whose linear systems reuse one stale
+//! factorization:
+//!
+//! ```text
+//!   a(u) = c0 (u - u_n - h v_n) - (1/(2 beta) - 1) a_n,   v(u) = v_n + h ((1 - gamma) a_n + gamma a(u))
+//!   G(u) = (1 - af) R(u; p, t_{n+1}) + af R(u_n; p_n, t_n) + M (a_m(u) + alpha1 v_f(u)) = 0
+//!   a_m = (1 - am) a(u) + am a_n,   v_f = (1 - af) v(u) + af v_n,   c0 = 1 / (beta h^2)
+//!   K_G = (1 - af) K(u) + c0 ((1 - am) + (1 - af) alpha1 gamma h) M
+//! ```
+//!
+//! (R, K: `MechanicsProblem::tangent_raw`, internal + follower pressure on every cavity + the
+//! pericardial contact, with the exact, non-symmetric tangent.) Each Newton direction solves
+//! K_G du = -G by GMRES on the true K_G, preconditioned by the LDL^T of the symmetric part of a
+//! K_G of an earlier iterate, try or step (`fem::solver::Ldlt`: its symbolic factorization is
+//! made once); a new numeric factorization is made only when GMRES needs more than `lag_max`
+//! products. So every step is an exact Newton step (quadratic rate) and the mass-dominated K_G
+//! is factored a few times per beat rather than per iteration (docs/performance-mechanics.md,
+//! "Warm starts in Newmark steps").
+//!
+//! dV_k/dp_l = grad V_k . du/dp_l, du/dp_l = -(1 - af) K_G^{-1} dR/dp_l at the converged u, from
+//! the tangent assembled there (exact, by the same preconditioned GMRES; no factorization).
+//! Further tries of the same step (other end pressures) start from u_last + du/dp (p - p_last);
+//! a new step from the quadratic extrapolation of the last start displacements.
+
+use crate::{HeartError, Result};
+use fem::solver::{Ldlt, SparseLu, apply_dirichlet};
+use mechanics::surface::{Cavity, area_vector, pos};
+use mechanics::{Error, Loads, MechanicsProblem, State};
+use std::time::Instant;
+
+/// Time integration of the step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    /// Newmark with these beta, gamma (paper: 0.3, 0.6).
+    Newmark { beta: f64, gamma: f64 },
+    /// Chung-Hulbert generalized-alpha with this rho_inf in [0, 1].
+    GeneralizedAlpha { rho_inf: f64 },
+}
+
+impl Integrator {
+    /// (alpha_m, alpha_f, beta, gamma).
+    pub fn coefficients(&self) -> (f64, f64, f64, f64) {
+        match *self {
+            Integrator::Newmark { beta, gamma } => (0.0, 0.0, beta, gamma),
+            Integrator::GeneralizedAlpha { rho_inf: r } => {
+                let am = (2.0 * r - 1.0) / (r + 1.0);
+                let af = r / (r + 1.0);
+                (am, af, 0.25 * (1.0 - am + af).powi(2), 0.5 - am + af)
+            }
+        }
+    }
+}
+
+/// Options of the step solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOptions {
+    pub integrator: Integrator,
+    /// Rayleigh mass coefficient alpha1 (1/s)
+    pub alpha1: f64,
+    /// converged when |G| <= rtol |f(p)| + atol, |f(p)| the reference pressure load at
+    /// max(|p_k|, 1 mmHg) per cavity
+    pub rtol: f64,
+    pub atol: f64,
+    pub max_iter: usize,
+    pub max_halvings: usize,
+    /// GMRES products allowed with a stale factorization before factoring anew
+    pub lag_max: usize,
+}
+
+impl Default for StepOptions {
+    fn default() -> Self {
+        Self {
+            integrator: Integrator::GeneralizedAlpha { rho_inf: 0.5 },
+            alpha1: 500.0,
+            rtol: 1e-10,
+            atol: 1e-14,
+            max_iter: 25,
+            max_halvings: 8,
+            lag_max: 10,
+        }
+    }
+}
+
+/// Work counters and wall times (s) since the stepper was built.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Counters {
+    pub solves: usize,
+    pub iterations: usize,
+    pub assemblies: usize,
+    pub factorizations: usize,
+    pub gmres_products: usize,
+    /// Newton steps halved (inverted element or wild divergence)
+    pub halvings: usize,
+    pub assembly_s: f64,
+    pub factor_s: f64,
+    pub krylov_s: f64,
+    pub dvdp_s: f64,
+}
+
+struct Start {
+    state: State,
+    h: f64,
+    a_off: Vec<f64>,
+    v_off: Vec<f64>,
+    am_off: Vec<f64>,
+    vf_off: Vec<f64>,
+    r_n: Option<Vec<f64>>,
+}
+
+struct Last {
+    p: Vec<f64>,
+    u: Vec<f64>,
+    /// K_G at u (Dirichlet applied)
+    kv: Vec<f64>,
+    /// du/dp_l (m/Pa) at u
+    dudp: Option<Vec<Vec<f64>>>,
+}
+
+/// Result of one step solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepInfo {
+    pub state: State,
+    pub iterations: usize,
+    /// |G| before each update and after the last
+    pub residuals: Vec<f64>,
+}
+
+/// The step solver: a workspace (factorization, warm-start data); the mechanical state is passed
+/// in and returned, so a coupling master can roll back by keeping the old state.
+pub struct Stepper {
+    pub opts: StepOptions,
+    alpha_m: f64,
+    alpha_f: f64,
+    beta: f64,
+    gamma: f64,
+    mass: Vec<f64>,
+    transpose_slot: Vec<usize>,
+    ldlt: Ldlt,
+    lu: Option<SparseLu>,
+    /// which factorization is held: None, Some(false) LDL^T of the symmetric part, Some(true) LU
+    held: Option<bool>,
+    cavities: Vec<Cavity>,
+    /// |f| per Pa of each cavity in the reference configuration
+    unit_load: Vec<f64>,
+    start: Option<Start>,
+    last: Option<Last>,
+    /// (t, u) of up to two earlier start states of consecutive steps, oldest first
+    history: Vec<(f64, Vec<f64>)>,
+    pub counters: Counters,
+}
+
+impl std::fmt::Debug for Stepper {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Stepper({:?})", self.counters)
+    }
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl Stepper {
+    /// A solver for `prob` (P1) whose pressure surfaces, the boundary tags `surfaces` (those of
+    /// its `Bcs::pressure_surfaces`), are the cavities, in the order of the pressures.
+    pub fn new(
+        prob: &mut MechanicsProblem,
+        surfaces: &[Vec<i32>],
+        opts: StepOptions,
+    ) -> Result<Self> {
+        if prob.block() != 3 {
+            return Err(HeartError::Mechanics(Error::Config(
+                "the four-chamber step solver supports the P1 formulation only".into(),
+            )));
+        }
+        let (alpha_m, alpha_f, beta, gamma) = opts.integrator.coefficients();
+        if !(beta > 0.0 && gamma > 0.0 && alpha_f < 1.0 && alpha_m < 1.0) {
+            return Err(HeartError::Mechanics(Error::Config(format!(
+                "time integration {:?}: coefficients (am {alpha_m}, af {alpha_f}, beta {beta}, gamma {gamma}) out of range",
+                opts.integrator
+            ))));
+        }
+        let mass = prob.mass_matrix().to_vec();
+        let pat = prob.pattern();
+        let ldlt = Ldlt::new(pat).map_err(Error::from)?;
+        let cp = pat.symbolic.col_ptr();
+        let ri = pat.symbolic.row_idx();
+        let mut transpose_slot = vec![0usize; ri.len()];
+        for j in 0..pat.n_dofs {
+            for k in cp[j]..cp[j + 1] {
+                transpose_slot[k] = pat.find(j, ri[k]).expect("symmetric pattern");
+            }
+        }
+        let cavities = surfaces
+            .iter()
+            .map(|tags| {
+                let mut tris = Vec::new();
+                for t in tags {
+                    tris.extend(prob.mesh.boundary_triangles(*t).map_err(Error::from)?);
+                }
+                Ok(Cavity::new(tris))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut s = Self {
+            opts,
+            alpha_m,
+            alpha_f,
+            beta,
+            gamma,
+            mass,
+            transpose_slot,
+            ldlt,
+            lu: None,
+            held: None,
+            cavities,
+            unit_load: vec![],
+            start: None,
+            last: None,
+            history: vec![],
+            counters: Counters::default(),
+        };
+        let zero = vec![0.0; prob.n_dofs()];
+        s.unit_load = (0..s.cavities.len())
+            .map(|k| norm(&s.pressure_load(prob, k, &zero)))
+            .collect();
+        Ok(s)
+    }
+
+    pub fn n_cavities(&self) -> usize {
+        self.cavities.len()
+    }
+
+    /// Cavity volumes (m^3) at displacement u of the reference `prob.mesh.nodes`.
+    pub fn volumes(&self, prob: &MechanicsProblem, u: &[f64]) -> Vec<f64> {
+        self.cavities
+            .iter()
+            .map(|c| c.volume(&prob.mesh.nodes, u, None))
+            .collect()
+    }
+
+    /// dR/dp_k (per Pa) at u: A/3 at each vertex of the cavity's triangles, fixed dofs zeroed.
+    fn pressure_load(&self, prob: &MechanicsProblem, k: usize, u: &[f64]) -> Vec<f64> {
+        let mut f = vec![0.0; prob.n_dofs()];
+        for t in &self.cavities[k].tris {
+            let x = t.map(|a| pos(&prob.mesh.nodes, u, a));
+            let (av, _) = area_vector(x);
+            for a in t {
+                for i in 0..3 {
+                    f[3 * *a as usize + i] += av[i] / 3.0;
+                }
+            }
+        }
+        for (d, fx) in prob.fixed().iter().enumerate() {
+            if *fx {
+                f[d] = 0.0;
+            }
+        }
+        f
+    }
+
+    fn c0(&self, h: f64) -> f64 {
+        1.0 / (self.beta * h * h)
+    }
+
+    fn same_start(&self, from: &State, h: f64) -> bool {
+        self.start
+            .as_ref()
+            .is_some_and(|s| s.h == h && s.state == *from)
+    }
+
+    fn set_start(&mut self, prob: &MechanicsProblem, from: &State, h: f64) -> Result<()> {
+        let (b, g, am, af) = (self.beta, self.gamma, self.alpha_m, self.alpha_f);
+        let c0 = self.c0(h);
+        let nd = from.u.len();
+        let a_off: Vec<f64> = (0..nd)
+            .map(|i| -c0 * (from.u[i] + h * from.v[i]) - (0.5 / b - 1.0) * from.a[i])
+            .collect();
+        let v_off: Vec<f64> = (0..nd)
+            .map(|i| from.v[i] + h * (1.0 - g) * from.a[i] + h * g * a_off[i])
+            .collect();
+        let am_off = (0..nd)
+            .map(|i| (1.0 - am) * a_off[i] + am * from.a[i])
+            .collect();
+        let vf_off = (0..nd)
+            .map(|i| (1.0 - af) * v_off[i] + af * from.v[i])
+            .collect();
+        let r_n = if af != 0.0 {
+            let t0 = Instant::now();
+            let mut r = prob.residual(&from.u, &from.loads)?;
+            self.counters.assembly_s += t0.elapsed().as_secs_f64();
+            r.iter_mut().for_each(|x| *x *= af);
+            Some(r)
+        } else {
+            None
+        };
+        match self.start.take() {
+            Some(old)
+                if old.state.t < from.t && (old.state.t + old.h - from.t).abs() <= 1e-9 * old.h =>
+            {
+                self.history.push((old.state.t, old.state.u));
+                if self.history.len() > 2 {
+                    self.history.remove(0);
+                }
+            }
+            _ => self.history.clear(),
+        }
+        self.last = None;
+        self.start = Some(Start {
+            state: from.clone(),
+            h,
+            a_off,
+            v_off,
+            am_off,
+            vf_off,
+            r_n,
+        });
+        Ok(())
+    }
+
+    /// G(u) and K_G(u) (fixed dofs eliminated).
+    fn system(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        loads: &Loads,
+    ) -> std::result::Result<(Vec<f64>, Vec<f64>), Error> {
+        let t0 = Instant::now();
+        let st = self.start.as_ref().expect("start set");
+        let (mut r, mut kv) = prob.tangent_raw(u, loads)?;
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        let c0 = self.c0(st.h);
+        let gc = self.gamma * st.h * c0;
+        let a1 = self.opts.alpha1;
+        if let Some(r_n) = &st.r_n {
+            r.iter_mut()
+                .zip(r_n)
+                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
+        }
+        let n = u.len();
+        let mix: Vec<f64> = (0..n)
+            .map(|i| {
+                ((1.0 - am) * c0 * u[i] + st.am_off[i])
+                    + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
+            })
+            .collect();
+        let mut y = vec![0.0; n];
+        prob.pattern().mul_vec(&self.mass, &mix, &mut y);
+        r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+        let fixed = prob.fixed();
+        for (d, f) in fixed.iter().enumerate() {
+            if *f {
+                r[d] = 0.0;
+            }
+        }
+        let cm = c0 * ((1.0 - am) + (1.0 - af) * a1 * self.gamma * st.h);
+        kv.iter_mut()
+            .zip(&self.mass)
+            .for_each(|(k, m)| *k = (1.0 - af) * *k + cm * m);
+        apply_dirichlet(prob.pattern(), &mut kv, None, fixed, None);
+        self.counters.assemblies += 1;
+        self.counters.assembly_s += t0.elapsed().as_secs_f64();
+        if r.iter().any(|x| !x.is_finite()) {
+            return Err(Error::NonFinite);
+        }
+        Ok((r, kv))
+    }
+
+    /// |G(u)| without the tangent (for choosing a start).
+    fn residual_norm(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        loads: &Loads,
+    ) -> std::result::Result<f64, Error> {
+        let t0 = Instant::now();
+        let st = self.start.as_ref().expect("start set");
+        let mut r = prob.residual(u, loads)?;
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        let c0 = self.c0(st.h);
+        let gc = self.gamma * st.h * c0;
+        let a1 = self.opts.alpha1;
+        if let Some(r_n) = &st.r_n {
+            r.iter_mut()
+                .zip(r_n)
+                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
+        }
+        let n = u.len();
+        let mix: Vec<f64> = (0..n)
+            .map(|i| {
+                ((1.0 - am) * c0 * u[i] + st.am_off[i])
+                    + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
+            })
+            .collect();
+        let mut y = vec![0.0; n];
+        prob.pattern().mul_vec(&self.mass, &mix, &mut y);
+        r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+        for (d, f) in prob.fixed().iter().enumerate() {
+            if *f {
+                r[d] = 0.0;
+            }
+        }
+        self.counters.assembly_s += t0.elapsed().as_secs_f64();
+        Ok(norm(&r))
+    }
+
+    /// Factor K_G: LDL^T of its symmetric part, the general LU if that breaks down.
+    fn factor(&mut self, prob: &MechanicsProblem, kv: &[f64]) -> std::result::Result<(), Error> {
+        let t0 = Instant::now();
+        self.held = None;
+        let sym: Vec<f64> = kv
+            .iter()
+            .zip(&self.transpose_slot)
+            .map(|(v, &t)| 0.5 * (v + kv[t]))
+            .collect();
+        if self.ldlt.factor(&sym).is_ok() {
+            self.held = Some(false);
+        } else {
+            if self.lu.is_none() {
+                self.lu = Some(SparseLu::new(prob.pattern())?);
+            }
+            self.lu.as_mut().unwrap().factor(kv)?;
+            self.held = Some(true);
+        }
+        self.counters.factorizations += 1;
+        self.counters.factor_s += t0.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    fn precondition(&self, v: &mut [f64]) -> std::result::Result<(), Error> {
+        match self.held {
+            Some(false) => self.ldlt.solve_in_place(v)?,
+            Some(true) => self.lu.as_ref().unwrap().solve_in_place(v)?,
+            None => return Err(Error::Config("no factorization held".into())),
+        }
+        Ok(())
+    }
+
+    fn gmres(
+        &mut self,
+        prob: &MechanicsProblem,
+        kv: &[f64],
+        b: &[f64],
+        tol: f64,
+        max: usize,
+    ) -> std::result::Result<Option<Vec<f64>>, Error> {
+        let t0 = Instant::now();
+        let pat = prob.pattern();
+        let (x, o) = mechanics::krylov::gmres(
+            b,
+            tol,
+            max,
+            max.min(50),
+            |x, y| pat.mul_vec(kv, x, y),
+            |v| self.precondition(v),
+        )?;
+        self.counters.gmres_products += o.iterations;
+        self.counters.krylov_s += t0.elapsed().as_secs_f64();
+        Ok(o.converged.then_some(x))
+    }
+
+    /// Solve K_G x = b to |K_G x - b| <= tol: GMRES with the held factorization, else a fresh
+    /// one (GMRES again on the LDL^T of the symmetric part; a direct solve with the LU).
+    fn linear_solve(
+        &mut self,
+        prob: &MechanicsProblem,
+        kv: &[f64],
+        b: &[f64],
+        tol: f64,
+    ) -> std::result::Result<Vec<f64>, Error> {
+        if self.held.is_some()
+            && let Some(x) = self.gmres(prob, kv, b, tol, self.opts.lag_max)?
+        {
+            return Ok(x);
+        }
+        self.factor(prob, kv)?;
+        if self.held == Some(true) {
+            let mut x = b.to_vec();
+            self.precondition(&mut x)?;
+            return Ok(x);
+        }
+        match self.gmres(prob, kv, b, tol, 200)? {
+            Some(x) => Ok(x),
+            None => {
+                if self.lu.is_none() {
+                    self.lu = Some(SparseLu::new(prob.pattern())?);
+                }
+                let t0 = Instant::now();
+                self.lu.as_mut().unwrap().factor(kv)?;
+                self.held = Some(true);
+                self.counters.factorizations += 1;
+                self.counters.factor_s += t0.elapsed().as_secs_f64();
+                let mut x = b.to_vec();
+                self.precondition(&mut x)?;
+                Ok(x)
+            }
+        }
+    }
+
+    fn tolerance(&self, p: &[f64]) -> f64 {
+        let f: f64 = p
+            .iter()
+            .zip(&self.unit_load)
+            .map(|(p, f)| (p.abs().max(crate::MMHG) * f).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        self.opts.rtol * f + self.opts.atol
+    }
+
+    /// Start candidates of a solve: a further try starts from the last try (plus du/dp (p -
+    /// p_last)); a new step from whichever of the extrapolation of the start displacements, the
+    /// constant-acceleration predictor and u_n has the smallest |G| (in a sudden change, such as
+    /// the onset of tension or the first step from a static state, the predictors overshoot).
+    fn guesses(&self, from: &State, h: f64, p: &[f64]) -> Vec<Vec<f64>> {
+        if let Some(l) = &self.last {
+            let mut u = l.u.clone();
+            if let Some(d) = &l.dudp {
+                for (k, dk) in d.iter().enumerate() {
+                    let dp = p[k] - l.p[k];
+                    u.iter_mut().zip(dk).for_each(|(a, b)| *a += b * dp);
+                }
+            }
+            return vec![u];
+        }
+        let ca: Vec<f64> = (0..from.u.len())
+            .map(|i| from.u[i] + h * from.v[i] + 0.5 * h * h * from.a[i])
+            .collect();
+        if !self.history.is_empty() {
+            let mut pts: Vec<(f64, &[f64])> = self
+                .history
+                .iter()
+                .map(|(t, u)| (*t, u.as_slice()))
+                .collect();
+            pts.push((from.t, &from.u));
+            let tn = from.t + h;
+            let w: Vec<f64> = (0..pts.len())
+                .map(|i| {
+                    (0..pts.len())
+                        .filter(|&j| j != i)
+                        .map(|j| (tn - pts[j].0) / (pts[i].0 - pts[j].0))
+                        .product()
+                })
+                .collect();
+            let ex = (0..from.u.len())
+                .map(|d| pts.iter().zip(&w).map(|(p, w)| w * p.1[d]).sum())
+                .collect();
+            return vec![ex, ca, from.u.clone()];
+        }
+        vec![ca, from.u.clone()]
+    }
+
+    /// One step from `from` over `h` to `loads` (one pressure per cavity at t + h, activation at
+    /// t + h). `prob` is only evaluated (its own state is not used or changed).
+    pub fn step(
+        &mut self,
+        prob: &MechanicsProblem,
+        from: &State,
+        h: f64,
+        loads: &Loads,
+    ) -> std::result::Result<StepInfo, Error> {
+        if loads.pressures.len() != self.cavities.len() {
+            return Err(Error::Config(format!(
+                "{} pressures for {} cavities",
+                loads.pressures.len(),
+                self.cavities.len()
+            )));
+        }
+        if !self.same_start(from, h) {
+            self.set_start(prob, from, h).map_err(|e| match e {
+                HeartError::Mechanics(e) => e,
+                e => Error::Config(e.to_string()),
+            })?;
+        }
+        self.counters.solves += 1;
+        let p = &loads.pressures;
+        let tol = self.tolerance(p);
+        let mut cands = self.guesses(from, h, p);
+        let mut u = if cands.len() == 1 {
+            cands.pop().unwrap()
+        } else {
+            let mut best: Option<(Vec<f64>, f64)> = None;
+            for g in cands {
+                match self.residual_norm(prob, &g, loads) {
+                    Ok(n) if n.is_finite() && best.as_ref().is_none_or(|b| n < b.1) => {
+                        best = Some((g, n))
+                    }
+                    Ok(_) | Err(Error::Inverted { .. } | Error::NonFinite) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            best.map(|b| b.0).unwrap_or_else(|| from.u.clone())
+        };
+        let (mut r, mut kv) = match self.system(prob, &u, loads) {
+            Ok(x) => x,
+            Err(Error::Inverted { .. } | Error::NonFinite) => {
+                u = from.u.clone();
+                self.system(prob, &u, loads)?
+            }
+            Err(e) => return Err(e),
+        };
+        let mut rn = norm(&r);
+        let mut history = vec![rn];
+        let mut it = 0;
+        while rn > tol {
+            if it >= self.opts.max_iter {
+                return Err(Error::NotConverged {
+                    iters: it,
+                    residual: rn,
+                    history,
+                });
+            }
+            let hmax = history.iter().fold(0.0f64, |a, &b| a.max(b));
+            let eta = (rn / hmax).min(1e-4);
+            let b: Vec<f64> = r.iter().map(|x| -x).collect();
+            let du = self.linear_solve(prob, &kv, &b, (eta * rn).max(0.1 * tol))?;
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            for _ in 0..=self.opts.max_halvings {
+                let ut: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + alpha * b).collect();
+                match self.system(prob, &ut, loads) {
+                    Ok((rt, kt)) => {
+                        let rtn = norm(&rt);
+                        if rtn < 1e8 * history[0].max(self.opts.atol) {
+                            accepted = Some((ut, rt, kt, rtn));
+                            break;
+                        }
+                    }
+                    Err(Error::Inverted { .. } | Error::NonFinite) => {}
+                    Err(e) => return Err(e),
+                }
+                alpha *= 0.5;
+                self.counters.halvings += 1;
+            }
+            let Some((ut, rt, kt, rtn)) = accepted else {
+                return Err(Error::NotConverged {
+                    iters: it + 1,
+                    residual: rn,
+                    history,
+                });
+            };
+            u = ut;
+            r = rt;
+            kv = kt;
+            rn = rtn;
+            history.push(rn);
+            it += 1;
+        }
+        self.counters.iterations += it;
+        let st = self.start.as_ref().unwrap();
+        let c0 = self.c0(h);
+        let a: Vec<f64> = (0..u.len()).map(|i| c0 * u[i] + st.a_off[i]).collect();
+        let v: Vec<f64> = (0..u.len())
+            .map(|i| self.gamma * h * c0 * u[i] + st.v_off[i])
+            .collect();
+        let dudp = self.last.take().and_then(|l| l.dudp);
+        self.last = Some(Last {
+            p: p.clone(),
+            u: u.clone(),
+            kv,
+            dudp: None,
+        });
+        // keep the previous try's du/dp as a predictor until this one's is asked for
+        if let (Some(l), Some(d)) = (self.last.as_mut(), dudp) {
+            l.dudp = Some(d);
+            l.p = p.clone();
+        }
+        Ok(StepInfo {
+            state: State {
+                u,
+                v,
+                a,
+                t: from.t + h,
+                loads: loads.clone(),
+            },
+            iterations: it,
+            residuals: history,
+        })
+    }
+
+    /// The N x N dV_k/dp_l (m^3/Pa) of the last converged step solve, whose end state is `end`:
+    /// exact (the tangent at the converged u), by GMRES with the held factorization.
+    pub fn dvolume_dpressure(
+        &mut self,
+        prob: &MechanicsProblem,
+        end: &State,
+    ) -> std::result::Result<Vec<Vec<f64>>, Error> {
+        let t0 = Instant::now();
+        let Some(last) = self.last.take() else {
+            return Err(Error::Config("dV/dp: no converged step".into()));
+        };
+        if last.u != end.u {
+            self.last = Some(last);
+            return Err(Error::Config(
+                "dV/dp: the state is not the last converged step".into(),
+            ));
+        }
+        let n = self.cavities.len();
+        let s = 1.0 - self.alpha_f;
+        let grads: Vec<Vec<f64>> = self
+            .cavities
+            .iter()
+            .map(|c| {
+                let mut g = vec![0.0; end.u.len()];
+                c.volume(&prob.mesh.nodes, &end.u, Some(&mut g));
+                g
+            })
+            .collect();
+        let mut dudp = Vec::with_capacity(n);
+        let mut out = vec![vec![0.0; n]; n];
+        let res = (|| {
+            for l in 0..n {
+                let b: Vec<f64> = self
+                    .pressure_load(prob, l, &end.u)
+                    .iter()
+                    .map(|x| -s * x)
+                    .collect();
+                let tol = 1e-11 * norm(&b);
+                let x = self.linear_solve(prob, &last.kv, &b, tol)?;
+                for k in 0..n {
+                    out[k][l] = dot(&grads[k], &x);
+                }
+                dudp.push(x);
+            }
+            Ok::<(), Error>(())
+        })();
+        self.last = Some(Last {
+            dudp: res.is_ok().then_some(dudp),
+            ..last
+        });
+        self.counters.dvdp_s += t0.elapsed().as_secs_f64();
+        res?;
+        Ok(out)
+    }
+}

@@ -1,0 +1,134 @@
+//! The N-cavity step solver (`heart::dynamics`) on the four-hole block: against the independent
+//! Newmark step of `crates/mechanics` (full Newton with fresh factorizations), and its exact
+//! N x N dV/dp against central differences of re-solved steps.
+
+mod common;
+
+use heart::dynamics::{Integrator, StepOptions, Stepper};
+use mechanics::{Activation, Dynamics, Loads};
+
+const TAGS: [i32; 4] = [101, 102, 103, 104];
+
+fn surfaces() -> Vec<Vec<i32>> {
+    TAGS.iter().map(|t| vec![*t]).collect()
+}
+
+fn loads(p: [f64; 4]) -> Loads {
+    Loads {
+        pressures: p.to_vec(),
+        activation: Activation::None,
+    }
+}
+
+fn rel(a: &[f64], b: &[f64]) -> f64 {
+    let d = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    d / b.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Newmark (beta 0.3, gamma 0.6, alpha1 500 1/s, no stiffness damping): five steps of 1 ms with
+/// rising pressures, each solved twice (a first try at other pressures, as a coupling iteration
+/// does), give the displacements and accelerations of `MechanicsProblem::newmark_step`.
+#[test]
+fn newmark_steps_match_mechanics() {
+    let dy = Dynamics {
+        beta: 0.3,
+        gamma: 0.6,
+        alpha1: 500.0,
+        alpha2: 0.0,
+    };
+    let mut reference = common::problem_with(common::block_with_holes(), dy);
+    let mut prob = common::problem_with(common::block_with_holes(), dy);
+    let opts = StepOptions {
+        integrator: Integrator::Newmark {
+            beta: 0.3,
+            gamma: 0.6,
+        },
+        alpha1: 500.0,
+        rtol: 1e-12,
+        atol: 1e-16,
+        ..Default::default()
+    };
+    let mut st = Stepper::new(&mut prob, &surfaces(), opts).unwrap();
+    let mut state = prob.save_state();
+    let h = 1e-3;
+    for n in 1..=5 {
+        let p = [400.0, 800.0, 1200.0, 1600.0].map(|v| v * n as f64);
+        let first = st
+            .step(&prob, &state, h, &loads(p.map(|v| v * 1.01)))
+            .unwrap();
+        assert!(first.iterations > 0);
+        let info = st.step(&prob, &state, h, &loads(p)).unwrap();
+        reference.newmark_step(h, &loads(p)).unwrap();
+        let r = reference.state();
+        let (eu, ea) = (rel(&info.state.u, &r.u), rel(&info.state.a, &r.a));
+        eprintln!("step {n}: relative difference u {eu:e}, a {ea:e}");
+        assert!(eu < 1e-8 && ea < 1e-6, "step {n}: u {eu:e}, a {ea:e}");
+        state = info.state;
+    }
+    let v = st.volumes(&prob, &state.u);
+    for (k, vk) in v.iter().enumerate() {
+        assert!((vk - reference.cavity_volume(k)).abs() < 1e-8 * vk);
+    }
+    eprintln!("{:?}", st.counters);
+    // the stale factorization served most solves
+    assert!(
+        st.counters.factorizations < st.counters.iterations,
+        "{:?}",
+        st.counters
+    );
+}
+
+/// Generalized-alpha (rho_inf 0.5): the exact 4 x 4 dV/dp of a step against central differences
+/// of the same step re-solved at p +- dp (rollback to the same start state).
+#[test]
+fn step_dvdp_matches_finite_differences() {
+    let dy = Dynamics {
+        alpha2: 0.0,
+        ..Default::default()
+    };
+    let mut prob = common::problem_with(common::block_with_holes(), dy);
+    let opts = StepOptions {
+        rtol: 1e-13,
+        atol: 1e-18,
+        ..Default::default()
+    };
+    let mut st = Stepper::new(&mut prob, &surfaces(), opts).unwrap();
+    let h = 1e-3;
+    let mut state = prob.save_state();
+    for n in 1..=3 {
+        let p = [300.0, 600.0, 900.0, 1200.0].map(|v| v * n as f64);
+        state = st.step(&prob, &state, h, &loads(p)).unwrap().state;
+    }
+    let p0 = [1000.0, 1500.0, 2000.0, 2500.0];
+    let end = st.step(&prob, &state, h, &loads(p0)).unwrap().state;
+    let c = st.dvolume_dpressure(&prob, &end).unwrap();
+    let dp = 1.0;
+    let mut err: f64 = 0.0;
+    let scale = c.iter().flatten().fold(0.0f64, |a, b| a.max(b.abs()));
+    for l in 0..4 {
+        let mut v = [vec![], vec![]];
+        for (j, s) in [1.0, -1.0].iter().enumerate() {
+            let mut p = p0;
+            p[l] += s * dp;
+            let e = st.step(&prob, &state, h, &loads(p)).unwrap().state;
+            v[j] = st.volumes(&prob, &e.u);
+        }
+        for k in 0..4 {
+            let fd = (v[0][k] - v[1][k]) / (2.0 * dp);
+            err = err.max((fd - c[k][l]).abs());
+        }
+    }
+    eprintln!(
+        "dV/dp: diagonal {:e}, off-diagonal {:e}; max |exact - fd| / max entry {:e}",
+        c[0][0],
+        c[0][1],
+        err / scale
+    );
+    assert!(c[0][0] > 0.0 && c[0][1].abs() > 0.0);
+    assert!(err < 1e-6 * scale, "max |exact - fd| {err:e} of {scale:e}");
+}

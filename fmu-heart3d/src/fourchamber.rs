@@ -1,0 +1,649 @@
+//! The four-chamber 3D heart of heart3d.fmu (issue 12): a thin layer over `crates/heart` (the
+//! body of tab:PassiveMech on the synthetic four-chamber mesh, pericardial contact, N cavities,
+//! unloading, the generalized-alpha step of `heart::dynamics` and its exact N x N dV/dp).
+//!
+//! Scene keys (all in the `[heart]` table; a chamber is a cavity of the body when
+//! `[heart.<C>] model = "3d"` and `heart.mesh` is set):
+//!
+//! ```toml
+//! [heart]
+//! mesh = "../meshes/heart_coarse.msh"   # relative to the scene file
+//! lesions = "Control"                   # or e.g. "PVI+AL+BL" (anatomy::lesions)
+//! [heart.scar]                          # the lesion tets' material (paper: mu x2, alpha x5)
+//! mu_factor = 2.0
+//! alpha_factor = 5.0
+//! anisotropic = false                   # true: keep the myocardium's b (else the paper's isotropic b)
+//! [heart.atria]
+//! conductivity_factor = 1.0             # atrial conductivity x k (paper: 1, 0.75, 0.5)
+//! [heart.case_activation]
+//! ep_levels = 0                         # EP mesh refinement levels of anatomy::case_activation
+//! [heart.solid]
+//! unloading = true                      # unload all 3D cavities to the diastatic pressures
+//! unloading_tol = 1e-5                  # m
+//! rho_inf = 0.5                         # generalized-alpha
+//! rayleigh_alpha1 = 500.0               # 1/s (mass-proportional damping)
+//! newton_rtol = 1e-10
+//! contact = true                        # epicardium-pericardium springs
+//! ```
+//!
+//! Per communication step the end pressures (mmHg) of the 3D chambers are held over the step
+//! (the LV scenes' `[coupling] inputs = "held"`), the activation is eq:Sa at (t + h) mod the
+//! cycle with the case's per-tet activation times. Units at this interface: mmHg, mL, s, mm.
+
+use anatomy::case_activation::{ActivationCase, ActivationOptions};
+pub use heart::Chamber as Chamber3d;
+use heart::dynamics::{Integrator, StepOptions, Stepper};
+use heart::{BodyConfig, HeartBody, HeartSolid};
+use mechanics::{Activation, Loads, State};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub use fmi2::units::{ML_PER_M3 as ML, PA_PER_MMHG as MMHG};
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScarTable {
+    pub mu_factor: Option<f64>,
+    pub alpha_factor: Option<f64>,
+    pub anisotropic: Option<bool>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AtriaTable {
+    pub conductivity_factor: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CaseActivationTable {
+    pub ep_levels: Option<u32>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BodyTable {
+    pub unloading: Option<bool>,
+    pub unloading_tol: Option<f64>,
+    pub rho_inf: Option<f64>,
+    pub rayleigh_alpha1: Option<f64>,
+    pub newton_rtol: Option<f64>,
+    pub contact: Option<bool>,
+}
+
+/// A checked four-chamber specification.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FourChamberSpec {
+    pub mesh: PathBuf,
+    /// the 3D cavities, in LV, RV, LA, RA order
+    pub chambers: Vec<Chamber3d>,
+    pub lesions: String,
+    pub scar_mu_factor: f64,
+    pub scar_alpha_factor: f64,
+    pub scar_anisotropic: bool,
+    pub conductivity_factor: f64,
+    pub ep_levels: u32,
+    pub unloading: bool,
+    pub unloading_tol: f64,
+    pub rho_inf: f64,
+    pub alpha1: f64,
+    pub newton_rtol: f64,
+    pub contact: bool,
+    pub cycle_length: f64,
+    /// folder for the EDPVR / unloading CSVs (None: none)
+    pub output: Option<PathBuf>,
+}
+
+/// The scene's four-chamber tables, before checking.
+pub struct Tables<'a> {
+    pub mesh: &'a str,
+    pub lesions: Option<&'a str>,
+    pub scar: Option<&'a ScarTable>,
+    pub atria: Option<&'a AtriaTable>,
+    pub case_activation: Option<&'a CaseActivationTable>,
+    pub solid: Option<&'a BodyTable>,
+}
+
+impl FourChamberSpec {
+    /// Check the tables; errors are (key below `heart.`, message). `base` resolves `mesh`.
+    pub fn from_tables(
+        t: &Tables,
+        chambers: Vec<Chamber3d>,
+        base: Option<&Path>,
+        cycle_length: f64,
+    ) -> Result<Self, (String, String)> {
+        let bad = |k: &str, m: String| Err((k.to_string(), m));
+        let p = Path::new(t.mesh);
+        let mesh = match base {
+            Some(b) if p.is_relative() => b.join(p),
+            _ => p.to_path_buf(),
+        };
+        if !mesh.exists() {
+            return bad("mesh", format!("{} does not exist", mesh.display()));
+        }
+        let lesions = t.lesions.unwrap_or("Control").to_string();
+        if let Err(e) = ActivationCase::parse(&lesions) {
+            return bad("lesions", e.to_string());
+        }
+        let scar = t.scar.cloned().unwrap_or_default();
+        let factor = |k: &str, v: Option<f64>, d: f64| -> Result<f64, (String, String)> {
+            let x = v.unwrap_or(d);
+            if !(x > 0.0 && x <= 100.0) {
+                return Err((k.into(), format!("must be in (0, 100], got {x}")));
+            }
+            Ok(x)
+        };
+        let scar_mu_factor = factor("scar.mu_factor", scar.mu_factor, 2.0)?;
+        let scar_alpha_factor = factor("scar.alpha_factor", scar.alpha_factor, 5.0)?;
+        let k = t.atria.and_then(|a| a.conductivity_factor).unwrap_or(1.0);
+        if !(k > 0.0 && k <= anatomy::case_activation::MAX_CONDUCTIVITY_FACTOR) {
+            return bad(
+                "atria.conductivity_factor",
+                format!(
+                    "must be in (0, {}], got {k}",
+                    anatomy::case_activation::MAX_CONDUCTIVITY_FACTOR
+                ),
+            );
+        }
+        let ep_levels = t.case_activation.and_then(|c| c.ep_levels).unwrap_or(0);
+        if ep_levels > 2 {
+            return bad(
+                "case_activation.ep_levels",
+                format!("must be 0, 1 or 2, got {ep_levels}"),
+            );
+        }
+        let s = t.solid.cloned().unwrap_or_default();
+        let unloading_tol = s.unloading_tol.unwrap_or(1e-5);
+        if !(unloading_tol > 0.0 && unloading_tol <= 1e-3) {
+            return bad(
+                "solid.unloading_tol",
+                format!("must be in (0, 1e-3] m, got {unloading_tol}"),
+            );
+        }
+        let rho_inf = s.rho_inf.unwrap_or(0.5);
+        if !(0.0..=1.0).contains(&rho_inf) {
+            return bad("solid.rho_inf", format!("must be in [0, 1], got {rho_inf}"));
+        }
+        let alpha1 = s.rayleigh_alpha1.unwrap_or(500.0);
+        if !(0.0..=1e4).contains(&alpha1) {
+            return bad(
+                "solid.rayleigh_alpha1",
+                format!("must be in [0, 1e4] 1/s, got {alpha1}"),
+            );
+        }
+        let newton_rtol = s.newton_rtol.unwrap_or(1e-10);
+        if !(1e-14..=1e-6).contains(&newton_rtol) {
+            return bad(
+                "solid.newton_rtol",
+                format!("must be in [1e-14, 1e-6], got {newton_rtol}"),
+            );
+        }
+        Ok(Self {
+            mesh,
+            chambers,
+            lesions,
+            scar_mu_factor,
+            scar_alpha_factor,
+            scar_anisotropic: scar.anisotropic.unwrap_or(false),
+            conductivity_factor: k,
+            ep_levels,
+            unloading: s.unloading.unwrap_or(true),
+            unloading_tol,
+            rho_inf,
+            alpha1,
+            newton_rtol,
+            contact: s.contact.unwrap_or(true),
+            cycle_length,
+            output: None,
+        })
+    }
+}
+
+/// The crates/heart chamber of an FMI chamber (same names).
+pub fn chamber3d(c: crate::scene::Chamber) -> Chamber3d {
+    Chamber3d::parse(c.name()).expect("LV, RV, LA, RA")
+}
+
+/// Index in `crate::scene::Chamber::ALL` (the FMI order) of each 3D chamber.
+pub fn fmi_indices(chambers: &[Chamber3d]) -> Vec<usize> {
+    chambers
+        .iter()
+        .map(|c| {
+            crate::scene::Chamber::ALL
+                .iter()
+                .position(|f| f.name() == c.name())
+                .expect("LV, RV, LA, RA")
+        })
+        .collect()
+}
+
+/// Why a step failed: numerical (the master may retry with another step) or not.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BodyError {
+    Recoverable(String),
+    Fatal(String),
+}
+
+impl std::fmt::Display for BodyError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BodyError::Recoverable(m) | BodyError::Fatal(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+fn mech_err(what: &str, e: mechanics::Error) -> BodyError {
+    let recoverable = matches!(
+        e,
+        mechanics::Error::NotConverged { .. }
+            | mechanics::Error::Inverted { .. }
+            | mechanics::Error::NonFinite
+            | mechanics::Error::Stalled(_)
+    );
+    let m = format!("four-chamber heart: {what}: {e}");
+    if recoverable {
+        BodyError::Recoverable(m)
+    } else {
+        BodyError::Fatal(m)
+    }
+}
+
+fn heart_err(what: &str, e: heart::HeartError) -> String {
+    format!("four-chamber heart: {what}: {e}")
+}
+
+/// Timings of the run (s) and counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Timings {
+    pub init_s: f64,
+    pub activation_s: f64,
+    pub unloading_s: f64,
+    pub step_s: f64,
+    pub dvdp_s: f64,
+    pub steps: usize,
+    pub dvdp_requests: usize,
+}
+
+/// The initial state, its volumes (mL) and dV/dp (mL/mmHg).
+pub type Initial = (State, Vec<f64>, Vec<Vec<f64>>);
+
+/// The runtime four-chamber body.
+pub struct FourChamber {
+    pub spec: FourChamberSpec,
+    pub solid: HeartSolid,
+    pub stepper: Stepper,
+    /// ablated / inactive tissue (%) of the case (anatomy::case_activation)
+    pub at_pct: f64,
+    pub it_pct: f64,
+    pub edpvr: Vec<heart::unload::PvPoint>,
+    pub unloading: Option<heart::unload::Unloaded>,
+    /// annulus displacement (m) at the initial state: AVPD is measured from there
+    pub annulus0: (f64, f64),
+    pub timings: Timings,
+    /// progress lines for the FMI logger
+    pub log: Vec<String>,
+}
+
+impl std::fmt::Debug for FourChamber {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "FourChamber({} tets, {:?})",
+            self.solid.problem.mesh.n_tets(),
+            self.spec.chambers
+        )
+    }
+}
+
+impl FourChamber {
+    /// Activation of the case, the body, unloading (if on) and the EDPVR of each cavity from
+    /// the unloaded reference; the solid is left at the unloaded reference at rest.
+    pub fn new(spec: FourChamberSpec) -> Result<Self, String> {
+        let t0 = Instant::now();
+        let mut log = Vec::new();
+        let case = ActivationCase::parse(&spec.lesions)
+            .and_then(|c| c.with_conductivity(spec.conductivity_factor))
+            .map_err(|e| format!("four-chamber heart: heart.lesions: {e}"))?;
+        let heart_mesh = anatomy::Heart::load(&spec.mesh).map_err(|e| {
+            format!(
+                "four-chamber heart: heart.mesh {}: {e}",
+                spec.mesh.display()
+            )
+        })?;
+        let opts = ActivationOptions {
+            ep_levels: spec.ep_levels,
+            ..Default::default()
+        };
+        let act = heart_mesh
+            .case_activation(&case, opts)
+            .map_err(|e| format!("four-chamber heart: activation of {}: {e}", case.name()))?;
+        let activation_s = t0.elapsed().as_secs_f64();
+        log.push(format!(
+            "four-chamber heart: activation of {} ({:.1} s): AT {:.2} %, IT {:.2} %",
+            case.name(),
+            activation_s,
+            100.0 * act.summary.at,
+            100.0 * act.summary.it
+        ));
+        let cfg = BodyConfig {
+            chambers: spec.chambers.clone(),
+            scar_mu_factor: spec.scar_mu_factor,
+            scar_alpha_factor: spec.scar_alpha_factor,
+            scar_anisotropic: spec.scar_anisotropic,
+            lesions: act.ablated.iter().any(|&b| b).then(|| act.ablated.clone()),
+            contact: spec.contact.then(Default::default),
+            ..Default::default()
+        };
+        let body = HeartBody::load(&spec.mesh, &cfg).map_err(|e| heart_err("heart.mesh", e))?;
+        let p_d = heart::unload::diastatic_pressures(&body);
+        let t1 = Instant::now();
+        let unloading = if spec.unloading {
+            let mut lines = Vec::new();
+            let un = heart::unload::unload_with(
+                &body.mesh.nodes,
+                &body.mesh.tets,
+                &p_d,
+                spec.unloading_tol,
+                30,
+                4,
+                |x| Ok(HeartSolid::with_reference(body.clone(), x)?.problem),
+                |h| {
+                    lines.push(format!(
+                        "four-chamber heart: unloading iterate: error {:.3e} m, w {:.3}, {} Newton iterations",
+                        h.error, h.relaxation, h.newton_iterations
+                    ))
+                },
+            )
+            .map_err(|e| heart_err("unloading", e))?;
+            log.extend(lines);
+            Some(un)
+        } else {
+            None
+        };
+        let unloading_s = t1.elapsed().as_secs_f64();
+        let nodes = unloading
+            .as_ref()
+            .map(|u| u.nodes.clone())
+            .unwrap_or_else(|| body.mesh.nodes.clone());
+        let mut solid =
+            HeartSolid::with_reference(body, nodes).map_err(|e| heart_err("solid", e))?;
+        solid
+            .set_activation_times(act.tet_times.clone())
+            .map_err(|e| heart_err("activation times", e))?;
+        let rest = solid.problem.save_state();
+        let edpvr = if spec.unloading {
+            let pts =
+                heart::unload::edpvr(&mut solid, &p_d, 4).map_err(|e| heart_err("EDPVR", e))?;
+            solid.problem.restore_state(&rest);
+            pts
+        } else {
+            vec![]
+        };
+        let stepper = solid
+            .stepper(StepOptions {
+                integrator: Integrator::GeneralizedAlpha {
+                    rho_inf: spec.rho_inf,
+                },
+                alpha1: spec.alpha1,
+                rtol: spec.newton_rtol,
+                ..Default::default()
+            })
+            .map_err(|e| heart_err("step solver", e))?;
+        let mut s = Self {
+            spec,
+            solid,
+            stepper,
+            at_pct: 100.0 * act.summary.at,
+            it_pct: 100.0 * act.summary.it,
+            edpvr,
+            unloading,
+            annulus0: (0.0, 0.0),
+            timings: Timings {
+                activation_s,
+                unloading_s,
+                ..Default::default()
+            },
+            log,
+        };
+        s.write_files()?;
+        s.timings.init_s = t0.elapsed().as_secs_f64();
+        Ok(s)
+    }
+
+    fn write_files(&self) -> Result<(), String> {
+        let Some(dir) = &self.spec.output else {
+            return Ok(());
+        };
+        let e = |f: &str, err: std::io::Error| {
+            format!(
+                "four-chamber heart: writing {}: {err}",
+                dir.join(f).display()
+            )
+        };
+        std::fs::create_dir_all(dir).map_err(|err| e("", err))?;
+        if !self.edpvr.is_empty() {
+            std::fs::write(
+                dir.join("edpvr.csv"),
+                heart::unload::edpvr_csv(&self.solid.body.chambers, &self.edpvr),
+            )
+            .map_err(|err| e("edpvr.csv", err))?;
+        }
+        if let Some(u) = &self.unloading {
+            let mut s =
+                String::from("iterate,error_m,relaxation,min_volume_ratio,newton_iterations");
+            for c in &self.solid.body.chambers {
+                s += &format!(",V_ref_{}_mL", c.name());
+            }
+            s.push('\n');
+            for (k, h) in u.history.iter().enumerate() {
+                s += &format!(
+                    "{k},{:e},{},{},{}",
+                    h.error, h.relaxation, h.min_volume_ratio, h.newton_iterations
+                );
+                for v in &h.reference_volumes {
+                    s += &format!(",{:.6}", v * ML);
+                }
+                s.push('\n');
+            }
+            std::fs::write(dir.join("unloading.csv"), s).map_err(|err| e("unloading.csv", err))?;
+        }
+        Ok(())
+    }
+
+    pub fn n(&self) -> usize {
+        self.spec.chambers.len()
+    }
+
+    /// Static inflation from the reference at rest to `p` (mmHg per 3D chamber) at time t0:
+    /// the initial state, its volumes (mL) and the exact static dV/dp (mL/mmHg).
+    pub fn initial_state(
+        &mut self,
+        p: &[f64],
+        t0: f64,
+    ) -> Result<Initial, String> {
+        let t = Instant::now();
+        let pa: Vec<f64> = p.iter().map(|x| x * MMHG).collect();
+        if let Some(un) = &self.unloading {
+            let mut st = self.solid.problem.save_state();
+            st.u.copy_from_slice(&un.u);
+            st.loads.pressures = heart::unload::diastatic_pressures(&self.solid.body);
+            self.solid.problem.restore_state(&st);
+        }
+        self.solid
+            .inflate(&pa, 4)
+            .map_err(|e| heart_err(&format!("initial inflation to {p:?} mmHg"), e))?;
+        let c = self
+            .solid
+            .compliance()
+            .map_err(|e| heart_err("initial dV/dp", e))?;
+        let mut state = self.solid.problem.save_state();
+        state.t = t0;
+        state.loads.activation = Activation::Time(t0.rem_euclid(self.spec.cycle_length));
+        self.solid.problem.restore_state(&state);
+        self.annulus0 = self.solid.annulus_displacement();
+        let v = self.solid.volumes().iter().map(|v| v * ML).collect();
+        let c = c
+            .iter()
+            .map(|r| r.iter().map(|x| x * ML * MMHG).collect())
+            .collect();
+        self.timings.init_s += t.elapsed().as_secs_f64();
+        Ok((state, v, c))
+    }
+
+    /// One step from `from` over `h` to the end pressures `p` (mmHg per 3D chamber, held over
+    /// the step): the end state and its volumes (mL).
+    pub fn step(
+        &mut self,
+        from: &State,
+        h: f64,
+        p: &[f64],
+    ) -> Result<(State, Vec<f64>), BodyError> {
+        if p.len() != self.n() || p.iter().any(|x| !x.is_finite()) {
+            return Err(BodyError::Fatal(format!(
+                "four-chamber heart: pressures {p:?} mmHg for the 3D chambers {:?}",
+                self.spec.chambers
+            )));
+        }
+        let t0 = Instant::now();
+        let t_end = from.t + h;
+        let loads = Loads {
+            pressures: p.iter().map(|x| x * MMHG).collect(),
+            activation: Activation::Time(t_end.rem_euclid(self.spec.cycle_length)),
+        };
+        let info = self
+            .stepper
+            .step(&self.solid.problem, from, h, &loads)
+            .map_err(|e| {
+                mech_err(
+                    &format!("step t = {:.6} s, h = {h:e} s, p = {p:.4?} mmHg", from.t),
+                    e,
+                )
+            })?;
+        let v: Vec<f64> = self
+            .stepper
+            .volumes(&self.solid.problem, &info.state.u)
+            .iter()
+            .map(|v| v * ML)
+            .collect();
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(BodyError::Recoverable(format!(
+                "four-chamber heart: non-finite volume at t = {t_end} s"
+            )));
+        }
+        self.timings.steps += 1;
+        self.timings.step_s += t0.elapsed().as_secs_f64();
+        Ok((info.state, v))
+    }
+
+    /// dV/dp (mL/mmHg, N x N) of the last step, whose end state is `end`.
+    pub fn dvdp(&mut self, end: &State) -> Result<Vec<Vec<f64>>, String> {
+        let t0 = Instant::now();
+        let c = self
+            .stepper
+            .dvolume_dpressure(&self.solid.problem, end)
+            .map_err(|e| format!("four-chamber heart: dV/dp: {e}"))?;
+        self.timings.dvdp_requests += 1;
+        self.timings.dvdp_s += t0.elapsed().as_secs_f64();
+        Ok(c.iter()
+            .map(|r| r.iter().map(|x| x * ML * MMHG).collect())
+            .collect())
+    }
+
+    /// (mitral, tricuspid) AVPD (mm, towards the base positive) of state `st` relative to the
+    /// initial state.
+    pub fn avpd(&self, st: &State) -> (f64, f64) {
+        let ax = self.solid.body.long_axis;
+        let mean = |nodes: &[u32]| {
+            nodes
+                .iter()
+                .map(|&a| {
+                    let a = a as usize;
+                    (0..3).map(|k| st.u[3 * a + k] * ax[k]).sum::<f64>()
+                })
+                .sum::<f64>()
+                / nodes.len() as f64
+        };
+        (
+            (mean(&self.solid.body.mitral_annulus) - self.annulus0.0) * 1e3,
+            (mean(&self.solid.body.tricuspid_annulus) - self.annulus0.1) * 1e3,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::scene::{ChamberModel, HeartScene};
+    use std::path::Path;
+
+    fn scenes() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/scenes")
+    }
+
+    /// The committed scenes: all four chambers in one body, on their meshes, paper defaults.
+    #[test]
+    fn four_chamber_scenes_parse() {
+        for (f, mesh) in [
+            ("four-chamber-coarse.toml", "heart_coarse.msh"),
+            ("four-chamber.toml", "heart_default.msh"),
+        ] {
+            let s = HeartScene::load(&scenes().join(f)).unwrap();
+            assert!(s.chambers.iter().all(|c| matches!(c, ChamberModel::Body)));
+            let b = s.body.as_ref().unwrap();
+            assert_eq!(b.chambers.len(), 4);
+            assert!(b.mesh.ends_with(mesh) && b.mesh.exists(), "{:?}", b.mesh);
+            assert_eq!((b.scar_mu_factor, b.scar_alpha_factor), (2.0, 5.0));
+            assert!(!b.scar_anisotropic && b.unloading && b.contact);
+            assert_eq!(b.cycle_length, 1.2);
+        }
+    }
+
+    /// Bad four-chamber input names the file, the key and the allowed range.
+    #[test]
+    fn bad_four_chamber_scenes_name_the_key() {
+        let mesh = scenes().join("../meshes/heart_coarse.msh");
+        let m = format!("mesh = {:?}\n", mesh.display().to_string());
+        for (text, needles) in [
+            (
+                format!("[heart]\n{m}lesions = \"PVI+XX\"\n[heart.LV]\nmodel = \"3d\"\n"),
+                vec!["x.toml", "heart.lesions", "XX"],
+            ),
+            (
+                format!("[heart]\n{m}[heart.scar]\nmu_factor = 0\n[heart.LV]\nmodel = \"3d\"\n"),
+                vec!["heart.scar.mu_factor", "(0, 100]"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.atria]\nconductivity_factor = 3\n[heart.LA]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.atria.conductivity_factor", "(0, 2]"],
+            ),
+            (
+                format!("[heart]\n{m}[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nkappa = 1e6\n"),
+                vec!["heart.LV.solid", "[heart.solid]"],
+            ),
+            (format!("[heart]\n{m}"), vec!["heart.mesh", "at least one"]),
+            (
+                "[heart]\nmesh = \"nowhere.msh\"\n[heart.LV]\nmodel = \"3d\"\n".into(),
+                vec!["heart.mesh", "does not exist"],
+            ),
+            (
+                "[heart]\n[heart.RV]\nmodel = \"3d\"\n".into(),
+                vec!["heart.RV.model", "heart.mesh"],
+            ),
+            (
+                "[heart]\nlesions = \"PVI\"\n".into(),
+                vec!["heart.lesions", "needs heart.mesh"],
+            ),
+            (
+                format!("[heart]\n{m}[heart.solid]\nrho_inf = 2\n[heart.LV]\nmodel = \"3d\"\n"),
+                vec!["heart.solid.rho_inf", "[0, 1]"],
+            ),
+        ] {
+            let e = HeartScene::parse(&text, Path::new("x.toml")).unwrap_err();
+            for n in needles {
+                assert!(e.contains(n), "{e:?} should contain {n:?}");
+            }
+        }
+    }
+}
