@@ -106,7 +106,7 @@ fn info() -> &'static ModelInfo {
         }
         let starts = [8.0, 4.0, 8.0, 4.0];
         for (i, n) in INPUTS.iter().enumerate() {
-            vars.push(Variable::input(n, VR_INPUT0 + i as u32, starts[i], "mmHg", &format!("{} chamber pressure (coupling input; linear over a step with fmi2SetRealInputDerivatives)", &n[2..])));
+            vars.push(Variable::input(n, VR_INPUT0 + i as u32, starts[i], "mmHg", &format!("{} chamber pressure (coupling input; linear over a step with fmi2SetRealInputDerivatives, or held when input_hold = 1)", &n[2..])));
         }
         for (i, (n, u, d)) in OUTPUTS.iter().enumerate() {
             vars.push(Variable::output(n, VR_OUTPUT0 + i as u32, u, d));
@@ -216,6 +216,11 @@ impl FmuModel for CirculationFmu {
         match vr {
             v if (v as usize) < P::N_PARAMS => {
                 let i = v as usize;
+                if i == P::INPUT_HOLD && value != 0.0 && value != 1.0 {
+                    return Err(format!(
+                        "parameter input_hold = {value}: allowed are 0 (inputs ramp over a step) and 1 (held)"
+                    ));
+                }
                 let old = c.params[i];
                 c.params[i] = value;
                 if (P::VALVE0..P::VALVE0 + 20).contains(&i) {

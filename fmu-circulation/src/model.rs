@@ -13,7 +13,8 @@
 //! which are integrals of the block flows. Each block is integrated by error-controlled Radau IIA
 //! (order 5, L-stable) with its own internal steps; every volume changes only through flow integrals
 //! h sum_j b_j Q(Y_j) that are added to one volume and subtracted from another, so V_total stays
-//! V_Tot to round-off. Inputs are linear over a communication step (value + derivative).
+//! V_Tot to round-off. Inputs are linear over a communication step (value + derivative), or held
+//! at their value when the parameter input_hold is 1.
 
 use crate::params as P;
 use crate::radau::{self, Stats, StepOptions, Tol};
@@ -250,6 +251,10 @@ impl Circulation {
         rec.h = h;
         rec.y0 = self.y;
         rec.u0 = self.u;
+        if self.held() {
+            // Held inputs: the value set is the input over the whole step.
+            self.du = [0.0; 4];
+        }
         rec.du = self.du;
         rec.h_next0 = self.h_next;
         rec.limit_cycle0 = self.limit_cycle_reached;
@@ -521,10 +526,52 @@ impl Circulation {
         }
     }
 
+    /// Central difference quotient of `outputs` for input `i` with increment `delta` over two
+    /// replays of the recorded step `rec`.
+    fn replayed_difference(
+        &self,
+        rec: &StepRecord,
+        i: usize,
+        delta: f64,
+        outputs: &dyn Fn(&Circulation) -> Vec<f64>,
+    ) -> Result<Vec<f64>, String> {
+        let mut res = Vec::new();
+        for sgn in [1.0, -1.0] {
+            let mut c = self.clone();
+            c.y = rec.y0;
+            c.u = rec.u0;
+            c.du = rec.du;
+            if self.held() {
+                c.u[i] += sgn * delta;
+            } else {
+                c.du[i] += sgn * delta / rec.h;
+            }
+            c.h_next = rec.h_next0;
+            c.invalidate_caches();
+            c.limit_cycle_reached = rec.limit_cycle0;
+            c.sv_diff_last = rec.sv_last0;
+            let mut scratch: [Vec<f64>; 4] = Default::default();
+            c.advance(rec.t, rec.h, &mut scratch, Some(&rec.steps))
+                .map_err(|e| format!("replay for the directional derivative failed: {e}"))?;
+            res.push(outputs(&c));
+        }
+        Ok(res[0]
+            .iter()
+            .zip(&res[1])
+            .map(|(a, b)| (a - b) / (2.0 * delta))
+            .collect())
+    }
+
+    /// Whether the inputs are held over a step (parameter input_hold = 1) rather than ramped.
+    pub fn held(&self) -> bool {
+        self.params[P::INPUT_HOLD] >= 0.5
+    }
+
     /// d outputs(t+h) / d u(t+h) of the step just taken, by central differences over replays of that
     /// step with its internal step sequence frozen and Newton converged tightly (a smooth function of
-    /// the inputs). Perturbing u(t+h) with u(t) fixed means perturbing the ramp slope by delta / h.
-    /// Returns one column per input: the full state after the step for + and - perturbations.
+    /// the inputs). Ramp: perturbing u(t+h) with u(t) fixed means perturbing the slope by delta / h.
+    /// Held: the held value itself is perturbed (the whole input path shifts by delta).
+    /// Returns one column per input: the outputs after the step, central difference quotients.
     pub fn input_sensitivities(
         &self,
         inputs: &[usize],
@@ -534,30 +581,22 @@ impl Circulation {
         let mut cols = Vec::new();
         for &i in inputs {
             let p_end = rec.u0[i] + rec.du[i] * rec.h;
-            let delta = 1e-2 * p_end.abs().max(1.0);
-            let mut res = Vec::new();
-            for sgn in [1.0, -1.0] {
-                let mut c = self.clone();
-                c.y = rec.y0;
-                c.u = rec.u0;
-                c.du = rec.du;
-                c.du[i] += sgn * delta / rec.h;
-                c.h_next = rec.h_next0;
-                c.invalidate_caches();
-                c.limit_cycle_reached = rec.limit_cycle0;
-                c.sv_diff_last = rec.sv_last0;
-                let mut scratch: [Vec<f64>; 4] = Default::default();
-                c.advance(rec.t, rec.h, &mut scratch, Some(&rec.steps))
-                    .map_err(|e| format!("replay for the directional derivative failed: {e}"))?;
-                res.push(outputs(&c));
-            }
-            cols.push(
-                res[0]
-                    .iter()
-                    .zip(&res[1])
-                    .map(|(a, b)| (a - b) / (2.0 * delta))
-                    .collect(),
-            );
+            // 1e-2 |p| first; a replay whose Newton fails (a valve near opening or closing, where
+            // the frozen internal steps fit only inputs close to the recorded ones) is repeated
+            // with an 8 x smaller increment, three times at most.
+            let mut delta = 1e-2 * p_end.abs().max(1.0);
+            let mut tries = 0;
+            let col = loop {
+                match self.replayed_difference(rec, i, delta, outputs) {
+                    Ok(c) => break c,
+                    Err(e) if tries == 3 => return Err(e),
+                    Err(_) => {
+                        tries += 1;
+                        delta /= 8.0;
+                    }
+                }
+            };
+            cols.push(col);
         }
         Ok(cols)
     }
@@ -756,6 +795,77 @@ mod tests {
         c = saved;
         drive(&mut c, 0.3, 1e-3);
         assert_eq!(a, c.y);
+    }
+
+    /// Held inputs (input_hold = 1): the reported dV/dp of a step equals central finite differences
+    /// of that step repeated from the saved state at perturbed held pressures (full adaptive steps,
+    /// not replays), in filling (mitral open) and in ejection (aortic open); the ramp derivative
+    /// differs from it (it moves only the end of the ramp).
+    #[test]
+    fn held_input_derivative_matches_finite_differences_of_the_step() {
+        let vols = |c: &Circulation| (0..4).map(|i| c.y[i]).collect::<Vec<f64>>();
+        let mut c = Circulation::new();
+        c.rtol = 1e-12;
+        let h = 2e-3;
+        // Warm up with ramps to states with open valves: t = 0.25 s (ejection: aortic and pulmonary
+        // open) and t = 0.7 s (filling: mitral and tricuspid open).
+        let mut checked = 0;
+        for n in 0..351 {
+            let t = n as f64 * h;
+            drive(&mut c, t, h);
+            if n != 125 && n != 350 {
+                continue;
+            }
+            let t1 = t + h;
+            let p = [c.u[0], c.u[1], c.u[2], c.u[3]];
+            let mut held = c.clone();
+            held.params[P::INPUT_HOLD] = 1.0;
+            let saved = held.clone();
+            held.u = p;
+            held.du = [1e3; 4]; // ignored when held
+            held.step(t1, h).unwrap();
+            let all = |x: &Circulation| vols(x);
+            let cols = held.input_sensitivities(&[0, 1, 2, 3], &all).unwrap();
+            let mut ramp = saved.clone();
+            ramp.params[P::INPUT_HOLD] = 0.0;
+            ramp.du = [0.0; 4];
+            ramp.step(t1, h).unwrap();
+            let rcols = ramp.input_sensitivities(&[0, 1, 2, 3], &all).unwrap();
+            let mut worst: f64 = 0.0;
+            let mut ramp_diff: f64 = 0.0;
+            for j in 0..4 {
+                let d = 1e-3;
+                let mut vp = Vec::new();
+                for sgn in [1.0, -1.0] {
+                    let mut x = saved.clone();
+                    x.u = p;
+                    x.u[j] += sgn * d;
+                    x.step(t1, h).unwrap();
+                    vp.push(vols(&x));
+                }
+                for i in 0..4 {
+                    let fd = (vp[0][i] - vp[1][i]) / (2.0 * d);
+                    let scale = cols[j][j].abs().max(1e-6);
+                    worst = worst.max((cols[j][i] - fd).abs() / scale);
+                    ramp_diff = ramp_diff.max((rcols[j][i] - cols[j][i]).abs() / scale);
+                }
+                assert!(
+                    cols[j][j].abs() > 0.0 || j == 1 || j == 3,
+                    "input {j}: zero column"
+                );
+            }
+            eprintln!(
+                "t = {t1}: zeta {:?}, rel. error {worst:e}, ramp differs {ramp_diff:e}",
+                &held.y[ZETA..ZETA + 4]
+            );
+            assert!(worst < 1e-4, "t = {t1}: relative error {worst:e}");
+            assert!(
+                ramp_diff > 0.1,
+                "t = {t1}: ramp derivative differs only by {ramp_diff:e}"
+            );
+            checked += 1;
+        }
+        assert_eq!(checked, 2);
     }
 
     #[test]

@@ -96,7 +96,9 @@ pub const V_RA_0: usize = 45;
 /// Q_<Valve>_0 at Q0 + k, zeta_<Valve>_0 at ZETA0 + k.
 pub const Q0: usize = 46;
 pub const ZETA0: usize = 50;
-pub const N_PARAMS: usize = 54;
+/// 0: inputs ramp over a step; 1: held at their set value (see the table entry).
+pub const INPUT_HOLD: usize = 54;
+pub const N_PARAMS: usize = 55;
 
 const RES: &str = "mmHg.s/mL";
 const COMP: &str = "mL/mmHg";
@@ -478,6 +480,13 @@ pub const PARAMS: [ParamDef; N_PARAMS] = [
         "initial pulmonary valve state",
         Between(0.0, 1.0),
     ),
+    p(
+        "input_hold",
+        0.0,
+        "1",
+        "how the pressure inputs run over a communication step, 0 or 1. 0: linear ramp from the value set at t with the slope of fmi2SetRealInputDerivatives; directional derivatives are d y(t+h) / d u(t+h) with u(t) fixed. 1: the value set is held over the step (input derivatives ignored); directional derivatives are d y(t+h) / d u for the held u (the master's [coupling] inputs = \"held\")",
+        Between(0.0, 1.0),
+    ),
 ];
 
 pub fn defaults() -> Vec<f64> {
@@ -500,6 +509,7 @@ mod tests {
         assert_eq!(PARAMS[V_RA_0].name, "V_RA_0");
         assert_eq!(PARAMS[Q0 + AORTIC].name, "Q_Aortic_0");
         assert_eq!(PARAMS[ZETA0 + PULMONARY].name, "zeta_Pulmonary_0");
+        assert_eq!(PARAMS[INPUT_HOLD].name, "input_hold");
         for (k, v) in VALVES.iter().enumerate() {
             assert!(PARAMS[VALVE0 + 5 * k].name.starts_with(v));
         }

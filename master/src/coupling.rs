@@ -115,6 +115,23 @@ pub enum JacobianSource {
     FiniteDifference,
 }
 
+/// How the coupling Jacobian is kept between tries and steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JacobianUpdate {
+    /// A true Newton: the directional derivatives of every unit that provides them are fetched
+    /// at every try (blocks from finite differences follow `Broyden`).
+    Exact,
+    /// Reuse the last Jacobian across steps with Broyden's rank-one updates between tries; fetch
+    /// fresh derivatives only when convergence slows (contraction worse than 1/4), after a
+    /// failed try, or at the start.
+    Broyden,
+    /// IQN-ILS (Degroote et al. 2009, the interface quasi-Newton of preCICE) in residual form:
+    /// the update solves min |V alpha + r| over the differences of residuals V and of inputs W of
+    /// this step's tries and the last steps' (reuse), dp = W alpha - J0^-1 (r + V alpha), with the
+    /// Jacobian J0 of the last refresh for the part of r that the differences do not span.
+    IqnIls,
+}
+
 /// Options of the coupling iteration.
 #[derive(Debug, Clone)]
 pub struct CouplingOptions {
@@ -129,11 +146,8 @@ pub struct CouplingOptions {
     pub jacobian_b: JacobianSource,
     /// Finite-difference increment relative to max(1, |p|).
     pub fd_rel_step: f64,
-    /// Fetch directional derivatives at every try. Default (false): reuse the last Jacobian
-    /// across steps with Broyden updates between tries, and fetch fresh derivatives only when
-    /// convergence slows (contraction worse than 1/4), after a failed try, or at the start;
-    /// derivative calls cost more than the extra try they sometimes save.
-    pub exact_every_try: bool,
+    /// How the Jacobian blocks follow the tries ([`JacobianUpdate`]).
+    pub update: JacobianUpdate,
     /// How both units see the inputs over a step.
     pub inputs: InputHold,
 }
@@ -148,7 +162,7 @@ impl Default for CouplingOptions {
             jacobian_a: JacobianSource::Auto,
             jacobian_b: JacobianSource::Auto,
             fd_rel_step: 1e-6,
-            exact_every_try: false,
+            update: JacobianUpdate::Broyden,
             inputs: InputHold::Ramp,
         }
     }
@@ -273,6 +287,8 @@ struct Block {
     valid: bool,
     /// Outputs and inputs at the previous try (for Broyden).
     prev_v: Vec<f64>,
+    /// Tries at which the directional derivatives failed and FD stood in.
+    fallbacks: usize,
 }
 
 /// The coupling state carried between steps.
@@ -295,6 +311,8 @@ pub struct Coupler {
         Option<f64>,
     )>,
     fired: Option<String>,
+    /// IQN-ILS: difference columns (residual, input) of the last accepted steps, newest first.
+    reuse: std::collections::VecDeque<(Vec<f64>, Vec<f64>)>,
 }
 
 /// Result of one try-loop.
@@ -326,6 +344,7 @@ impl Coupler {
                 jac: vec![0.0; n * n],
                 valid: false,
                 prev_v: vec![0.0; n],
+                fallbacks: 0,
             }
         };
         let blocks = [mk(opts.jacobian_a, a), mk(opts.jacobian_b, b)];
@@ -338,6 +357,7 @@ impl Coupler {
             trace: Default::default(),
             monitor: None,
             fired: None,
+            reuse: Default::default(),
         }
     }
 
@@ -466,6 +486,7 @@ impl Coupler {
                 for blk in &mut self.blocks {
                     blk.valid = false;
                 }
+                self.reuse.clear();
                 if depth >= self.opts.max_halvings {
                     let mut d = d;
                     d.reason = format!("{} (after {} step halvings)", d.reason, depth);
@@ -576,6 +597,8 @@ impl Coupler {
         let mut r = vec![0.0; n];
         let mut fd_steps = 0;
         let mut prev_p: Option<Vec<f64>> = None;
+        let mut tried: Vec<Vec<f64>> = Vec::new();
+        let iqn = self.opts.update == JacobianUpdate::IqnIls;
         let mut prev_res = f64::INFINITY;
         let mut refreshed_this_try = [false; 2];
         for k in 0..self.opts.max_iter {
@@ -612,6 +635,7 @@ impl Coupler {
                 r[i] = va[i] - vb[i];
             }
             history.push(r.clone());
+            tried.push(p.clone());
             let res = r.iter().fold(
                 0.0f64,
                 |m, x| if x.is_nan() { f64::NAN } else { m.max(x.abs()) },
@@ -632,6 +656,20 @@ impl Coupler {
                 });
                 if self.trace.len() > TRACE_STEPS {
                     self.trace.pop_front();
+                }
+                if iqn && k > 0 {
+                    let cols: Vec<_> = (0..k)
+                        .rev()
+                        .map(|j| {
+                            let dr = (0..n).map(|i| history[k][i] - history[j][i]).collect();
+                            let dq = (0..n).map(|i| tried[k][i] - tried[j][i]).collect();
+                            (dr, dq)
+                        })
+                        .collect();
+                    for c in cols.into_iter().rev() {
+                        self.reuse.push_front(c);
+                    }
+                    self.reuse.truncate(IQN_REUSE);
                 }
                 let rep = StepReport {
                     t,
@@ -665,9 +703,31 @@ impl Coupler {
                 let result: Result<(), UnitError> = (|| {
                     let need = !blk.valid
                         || (k > 0 && slow && !refreshed_this_try[idx])
-                        || (blk.exact && self.opts.exact_every_try);
+                        || (blk.exact && self.opts.update == JacobianUpdate::Exact);
                     if need && blk.exact {
-                        u.coupled_jacobian(&mut blk.jac)?;
+                        if let Err(e) = u.coupled_jacobian(&mut blk.jac) {
+                            // A unit that cannot give its derivative at this try (e.g. a replay
+                            // that fails near a valve event) gets finite differences for it.
+                            if blk.fallbacks == 0 {
+                                self.notes.push(format!(
+                                    "unit {}: directional derivative failed at t = {t} s ({e}); \
+                                     finite differences with rollback stand in at such tries",
+                                    u.name()
+                                ));
+                            }
+                            blk.fallbacks += 1;
+                            fd_steps += Self::fd_block(
+                                u,
+                                held,
+                                &p_start,
+                                &p,
+                                v,
+                                t,
+                                h,
+                                self.opts.fd_rel_step,
+                                &mut blk.jac,
+                            )?;
+                        }
                         blk.valid = true;
                         refreshed_this_try[idx] = true;
                         if blk.check_pending {
@@ -717,6 +777,8 @@ impl Coupler {
                             )?;
                             blk.valid = true;
                             refreshed_this_try[idx] = true;
+                        } else if iqn {
+                            // IQN-ILS keeps the refreshed Jacobian as its base J0
                         } else if let Some(pp) = &prev_p {
                             // Broyden: J += (dV - J dp) dp^T / (dp^T dp).
                             let dp: Vec<f64> = p.iter().zip(pp).map(|(x, y)| x - y).collect();
@@ -761,7 +823,13 @@ impl Coupler {
                 .map(|(x, y)| x - y)
                 .collect();
             let mut dp: Vec<f64> = r.iter().map(|x| -x).collect();
-            if !lu_solve(n, &mut jm, &mut dp) || dp.iter().any(|x| !x.is_finite()) {
+            let solved = if iqn {
+                let cols = self.iqn_columns(&history, &tried);
+                iqn_ils_update(n, &cols, &r, &mut jm, &mut dp)
+            } else {
+                lu_solve(n, &mut jm, &mut dp)
+            };
+            if !solved || dp.iter().any(|x| !x.is_finite()) {
                 let _ = a.restore_state();
                 let _ = b.restore_state();
                 return TryOutcome::Failed(diag(
@@ -785,6 +853,106 @@ impl Coupler {
             &history,
         ))
     }
+}
+
+/// IQN-ILS: how many difference columns of earlier steps are kept for reuse.
+const IQN_REUSE: usize = 8;
+
+impl Coupler {
+    /// IQN-ILS columns (residual difference, input difference), newest first: this step's tries
+    /// against the latest one, then the reused columns of earlier steps.
+    #[allow(clippy::type_complexity)]
+    fn iqn_columns(&self, res: &[Vec<f64>], tried: &[Vec<f64>]) -> Vec<(Vec<f64>, Vec<f64>)> {
+        let k = res.len() - 1;
+        let n = self.n;
+        let mut cols: Vec<(Vec<f64>, Vec<f64>)> = (0..k)
+            .rev()
+            .map(|j| {
+                (
+                    (0..n).map(|i| res[k][i] - res[j][i]).collect(),
+                    (0..n).map(|i| tried[k][i] - tried[j][i]).collect(),
+                )
+            })
+            .collect();
+        cols.extend(self.reuse.iter().cloned());
+        cols
+    }
+}
+
+/// IQN-ILS step: with the residual differences V and input differences W (`cols`, newest first),
+/// alpha = argmin |V alpha + r| by modified Gram-Schmidt, dropping columns nearly dependent on
+/// newer ones (|R_ii| < 1e-8 |V_i|), at most n; then dp = W alpha - J0^-1 (r + V alpha).
+/// `j0` (row-major, overwritten) is the base Jacobian; `dp` (in: -r) becomes the update.
+pub fn iqn_ils_update(
+    n: usize,
+    cols: &[(Vec<f64>, Vec<f64>)],
+    r: &[f64],
+    j0: &mut [f64],
+    dp: &mut [f64],
+) -> bool {
+    let mut q: Vec<Vec<f64>> = Vec::new();
+    let mut rr: Vec<Vec<f64>> = Vec::new(); // R's columns
+    let mut kept: Vec<usize> = Vec::new();
+    for (c, (v, _)) in cols.iter().enumerate() {
+        if kept.len() == n {
+            break;
+        }
+        let norm0 = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if norm0 == 0.0 || !norm0.is_finite() {
+            continue;
+        }
+        let mut w = v.clone();
+        let mut rc = vec![0.0; kept.len() + 1];
+        for (a, qa) in q.iter().enumerate() {
+            let d: f64 = qa.iter().zip(&w).map(|(x, y)| x * y).sum();
+            rc[a] = d;
+            for i in 0..n {
+                w[i] -= d * qa[i];
+            }
+        }
+        let nw = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if nw < 1e-8 * norm0 {
+            continue;
+        }
+        rc[kept.len()] = nw;
+        q.push(w.iter().map(|x| x / nw).collect());
+        rr.push(rc);
+        kept.push(c);
+    }
+    // alpha = -R^-1 Q^T r
+    let m = kept.len();
+    let mut alpha = vec![0.0; m];
+    let qtr: Vec<f64> = q
+        .iter()
+        .map(|qa| qa.iter().zip(r).map(|(x, y)| x * y).sum())
+        .collect();
+    for a in (0..m).rev() {
+        let mut s = -qtr[a];
+        for b in a + 1..m {
+            s -= rr[b][a] * alpha[b];
+        }
+        alpha[a] = s / rr[a][a];
+    }
+    // the part of r the differences do not explain, through J0
+    let mut rest: Vec<f64> = r.to_vec();
+    for (a, &c) in kept.iter().enumerate() {
+        for i in 0..n {
+            rest[i] += alpha[a] * cols[c].0[i];
+        }
+    }
+    for x in rest.iter_mut() {
+        *x = -*x;
+    }
+    if !lu_solve(n, j0, &mut rest) {
+        return false;
+    }
+    for i in 0..n {
+        dp[i] = rest[i];
+        for (a, &c) in kept.iter().enumerate() {
+            dp[i] += alpha[a] * cols[c].1[i];
+        }
+    }
+    true
 }
 
 /// Solve A x = b in place (A row-major n x n, overwritten by its LU factors; b becomes x) by
@@ -1140,6 +1308,46 @@ mod tests {
         );
         assert!(d.worst_pair.is_some());
         assert!(!d.residual_history.is_empty());
+    }
+
+    /// IQN-ILS on a linear residual r(p) = A p - b: without columns the update is the base
+    /// Jacobian's Newton step; once the differences span the space it is A's Newton step whatever
+    /// J0 (the secant equations fix the inverse), and a dependent column is dropped.
+    #[test]
+    fn iqn_ils_update_is_exact_once_the_differences_span() {
+        let n = 3;
+        let a = [4.0, 1.0, 0.5, -1.0, 3.0, 0.2, 0.3, -0.7, 2.0];
+        let mul = |x: &[f64]| -> Vec<f64> {
+            (0..n)
+                .map(|i| (0..n).map(|j| a[i * n + j] * x[j]).sum())
+                .collect()
+        };
+        let r = vec![0.3, -1.2, 0.8];
+        let mut exact = r.iter().map(|x| -x).collect::<Vec<_>>();
+        assert!(lu_solve(n, &mut a.clone(), &mut exact));
+        let ident = |s: f64| {
+            let mut j = vec![0.0; n * n];
+            for i in 0..n {
+                j[i * n + i] = s;
+            }
+            j
+        };
+        let mut dp = vec![0.0; n];
+        assert!(iqn_ils_update(n, &[], &r, &mut ident(2.0), &mut dp));
+        for i in 0..n {
+            assert!((dp[i] + r[i] / 2.0).abs() < 1e-14);
+        }
+        let ws = [
+            vec![1.0, 0.2, 0.0],
+            vec![2.0, 0.4, 0.0], // dependent on the first: dropped
+            vec![0.0, 1.0, -0.5],
+            vec![0.3, 0.1, 1.0],
+        ];
+        let cols: Vec<_> = ws.iter().map(|w| (mul(w), w.clone())).collect();
+        assert!(iqn_ils_update(n, &cols, &r, &mut ident(7.0), &mut dp));
+        for i in 0..n {
+            assert!((dp[i] - exact[i]).abs() < 1e-12, "{dp:?} vs {exact:?}");
+        }
     }
 
     #[test]

@@ -97,6 +97,10 @@ pub struct CouplingSection {
     pub predictor: Option<String>,
     /// "ramp" (default: linear from p(t) to p(t+h)) or "held" (p(t+h) over the step).
     pub inputs: Option<String>,
+    /// "broyden" (default: reuse across steps, Broyden updates, refresh when slow), "exact"
+    /// (fresh directional derivatives at every try, a true Newton) or "iqn-ils" (least-squares
+    /// quasi-Newton from the residual history of the step and the steps before).
+    pub jacobian_update: Option<String>,
     pub pairs: Vec<PairSection>,
 }
 
@@ -367,6 +371,14 @@ impl LoadedScene {
                 return Err(self.err(
                     "coupling.inputs",
                     format!("{p:?}; allowed: \"ramp\", \"held\""),
+                ));
+            }
+            if let Some(p) = &c.jacobian_update
+                && !matches!(p.as_str(), "exact" | "broyden" | "iqn-ils")
+            {
+                return Err(self.err(
+                    "coupling.jacobian_update",
+                    format!("{p:?}; allowed: \"exact\", \"broyden\", \"iqn-ils\""),
                 ));
             }
             if c.pairs.is_empty() {

@@ -30,6 +30,15 @@ fn lv_ellipsoid_coarse_one_beat() {
         res.len()
     );
     assert!(worst < 1e-7, "max residual {worst:e} mL");
+    // Held inputs with the circulation's held-input derivative (input_hold = 1) pass the master's
+    // check against finite differences, and the true Newton on both FMUs' exact dV/dp needs about
+    // 2 tries per step (measured 2.06; FD + Broyden 3.17, IQN-ILS 3.76)
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("Jacobian of circulation: directional derivatives"),
+        "{report}"
+    );
+    assert!(mean_it < 2.2, "mean tries per step {mean_it}");
 
     let ts = table(&out.join("timeseries.csv"));
     let vt = ts.col("circulation.V_total").unwrap();
@@ -165,6 +174,13 @@ fn cheap(name: &str) -> Vec<(&'static str, String)> {
 fn old_settings_are_stopped_by_the_oscillation_detector() {
     let mut edits = cheap("lv-old-settings");
     edits.push(("inputs = \"held\"", "inputs = \"ramp\"".into()));
+    edits.push(("input_hold = 1 }", "input_hold = 0 }".into()));
+    // the old coupling too (Broyden): the exact Newton leaves residuals of about 1e-10 mL instead
+    // of 1e-8, a 100 x smaller seed of the same unstable mode, which then needs more beats to grow
+    edits.push((
+        "jacobian_update = \"exact\"",
+        "jacobian_update = \"broyden\"".into(),
+    ));
     edits.push((
         "time_integration = \"generalized-alpha\"",
         "time_integration = \"newmark\"".into(),

@@ -3,7 +3,7 @@
 //! exist on both FMUs as Real input/output, the output units agree, both FMUs can get and set
 //! their state, which the rollback of every coupling iteration needs).
 
-use crate::coupling::{CouplingOptions, InputHold, JacobianSource, Predictor};
+use crate::coupling::{CouplingOptions, InputHold, JacobianSource, JacobianUpdate, Predictor};
 use crate::fmu::CoupledView;
 use crate::model_description::VarType;
 use crate::scene::LoadedScene;
@@ -95,6 +95,11 @@ pub(super) fn pair(
             inputs: match c.inputs.as_deref() {
                 Some("held") => InputHold::Held,
                 _ => InputHold::Ramp,
+            },
+            update: match c.jacobian_update.as_deref() {
+                Some("exact") => JacobianUpdate::Exact,
+                Some("iqn-ils") => JacobianUpdate::IqnIls,
+                _ => JacobianUpdate::Broyden,
             },
             jacobian_a: jac_source(sc.fmu[ia].jacobian.as_deref()),
             jacobian_b: jac_source(sc.fmu[ib].jacobian.as_deref()),
