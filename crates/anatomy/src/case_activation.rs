@@ -184,7 +184,9 @@ pub struct ActivationOptions {
     /// sinus node position (m); `None`: the mesh's landmark
     pub sinus_node: Option<V3>,
     pub lesion_params: LesionParams,
-    /// eikonal convergence tolerance (ms)
+    /// eikonal convergence tolerance (ms, relative to 1 + T): 1e-4 changes no node time of the
+    /// ten study cases by more than 0.9 us against 1e-6 and saves a fifth of the solve
+    /// (docs/performance-anatomy.md)
     pub tol_ms: f64,
 }
 
@@ -200,7 +202,7 @@ impl Default for ActivationOptions {
             fascicles: FASCICLES.to_vec(),
             sinus_node: None,
             lesion_params: LesionParams::default(),
-            tol_ms: 1e-6,
+            tol_ms: 1e-4,
         }
     }
 }
@@ -289,9 +291,17 @@ impl WholeHeartActivation {
         }
         let (la_tag, ra_tag) = (ep.region("LA")?, ep.region("RA")?);
         check_sinus_node(&ep, ra_tag)?;
-        let atrial = ep.atrial_fields()?;
-        let ventricular = ep.ventricular_fields(&LdrbAngles::PAPER)?;
-        let lesions = ep.lesions(&opts.lesion_params)?;
+        // the atrial fields, the ventricular fields and the lesions are independent
+        let (atrial, (ventricular, lesions)) = rayon::join(
+            || ep.atrial_fields(),
+            || {
+                rayon::join(
+                    || ep.ventricular_fields(&LdrbAngles::PAPER),
+                    || ep.lesions(&opts.lesion_params),
+                )
+            },
+        );
+        let (atrial, ventricular, lesions) = (atrial?, ventricular?, lesions?);
         // fast layer
         let vs = &ventricular.sub;
         let m = &ventricular.coords.m;
@@ -479,6 +489,13 @@ impl WholeHeartActivation {
             ep_node_times: ep_node,
             summary,
         })
+    }
+
+    /// The activation of several cases, in parallel (one rayon task per case: each case's atrial
+    /// eikonal on a 27k-node mesh parallelises poorly on its own), in the order of `cases`.
+    pub fn run_all(&self, cases: &[ActivationCase]) -> Result<Vec<CaseActivation>> {
+        use rayon::prelude::*;
+        cases.par_iter().map(|c| self.run(c)).collect()
     }
 
     /// Union of the lesions' masks (per EP tet).

@@ -316,3 +316,17 @@ fn default_mesh_fractions_within_20_percent_of_tab_lasystole() {
         );
     }
 }
+
+#[test]
+fn run_all_in_parallel_equals_one_case_at_a_time() {
+    let w = level0();
+    let cases = ActivationCase::study_cases();
+    let all = w.run_all(&cases).unwrap();
+    assert_eq!(all.len(), cases.len());
+    for (c, r) in cases.iter().zip(&all) {
+        let one = w.run(c).unwrap();
+        assert_eq!(r.case.name(), c.name());
+        assert_eq!(r.tet_times, one.tet_times, "{}", c.name());
+        assert_eq!(r.ablated, one.ablated, "{}", c.name());
+    }
+}

@@ -494,17 +494,10 @@ fn ep_lesions(
 
 /// `heart3d mesh activation`: [`anatomy::case_activation::WholeHeartActivation`] for each case.
 fn activation(a: ActivationArgs) -> anyhow::Result<()> {
-    use anatomy::case_activation::{ActivationCase, ActivationOptions, WholeHeartActivation};
-    let h = load(&a.mesh, &a.tags)?;
-    let t = Instant::now();
-    let w = WholeHeartActivation::new(
-        &h,
-        ActivationOptions {
-            ep_levels: a.ep_refine,
-            ..Default::default()
-        },
-    )?;
-    let t_setup = t.elapsed().as_secs_f64();
+    use anatomy::case_activation::{
+        ActivationCase, ActivationOptions, ActivationSummary, WholeHeartActivation,
+    };
+    // the cases first, so that a bad name fails before the set-up
     let mut cases = Vec::new();
     for c in &a.cases {
         if c == "paper" {
@@ -525,6 +518,16 @@ fn activation(a: ActivationArgs) -> anyhow::Result<()> {
             );
         }
     }
+    let h = load(&a.mesh, &a.tags)?;
+    let t = Instant::now();
+    let w = WholeHeartActivation::new(
+        &h,
+        ActivationOptions {
+            ep_levels: a.ep_refine,
+            ..Default::default()
+        },
+    )?;
+    let t_setup = t.elapsed().as_secs_f64();
     println!(
         "EP mesh ({} level(s)): {} nodes, {} tets; set-up (refinement, fields, lesions, sites, ventricular eikonal) {t_setup:.2} s; fast layer {:.1} % of the ventricular tets",
         a.ep_refine,
@@ -539,164 +542,161 @@ fn activation(a: ActivationArgs) -> anyhow::Result<()> {
         "LAA stand-in patch"
     };
     println!(
-        "| case | AT (%) | paper AT | IT (%) | paper IT | LA first (ms) | LA last (ms) | atria last (ms) | roof mean / last (ms) | {laa} last (ms) | ventricles first / last (ms) | solve (s) |"
+        "| case | AT (%) | paper AT | IT (%) | paper IT | LA first (ms) | LA last (ms) | atria last (ms) | roof mean / last (ms) | {laa} last (ms) | ventricles first / last (ms) |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut csv = String::from(
         "case,conductivity_factor,AT_percent,IT_percent,paper_AT_percent,paper_IT_percent,LA_first_ms,LA_last_ms,atria_last_ms,roof_mean_ms,roof_last_ms,LAA_last_ms,ventricles_first_ms,ventricles_last_ms\n",
     );
-    let mut results = Vec::new();
     let t_all = Instant::now();
-    for c in &cases {
-        let t = Instant::now();
-        let r = w.run(c)?;
-        let dt = t.elapsed().as_secs_f64();
-        let s = &r.summary;
+    // the cases in parallel (one rayon task each)
+    let results = w.run_all(&cases)?;
+    let t_cases = t_all.elapsed().as_secs_f64();
+    for r in &results {
+        let (c, s) = (&r.case, &r.summary);
         let (pat, pit) = match (c.conductivity_factor == 1.0, c.paper_at_it()) {
             (true, Some((x, y))) => (format!("{x:.2}"), format!("{y:.2}")),
             _ => ("".into(), "".into()),
         };
-        let ms = |x: f64| x * 1e3;
+        // the times of the table and the CSV, in their column order (ms)
+        let ms = [
+            s.la_first,
+            s.la_last,
+            s.atria_last,
+            s.roof_mean,
+            s.roof_last,
+            s.laa_last,
+            s.ventricles_first,
+            s.ventricles_last,
+        ]
+        .map(|x| x * 1e3);
+        let (at, it) = (100.0 * s.at, 100.0 * s.it);
         println!(
-            "| {} | {:.2} | {pat} | {:.2} | {pit} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {:.1} / {:.1} | {dt:.2} |",
+            "| {} | {at:.2} | {pat} | {it:.2} | {pit} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {:.1} / {:.1} |",
             c.name(),
-            100.0 * s.at,
-            100.0 * s.it,
-            ms(s.la_first),
-            ms(s.la_last),
-            ms(s.atria_last),
-            ms(s.roof_mean),
-            ms(s.roof_last),
-            ms(s.laa_last),
-            ms(s.ventricles_first),
-            ms(s.ventricles_last)
+            ms[0],
+            ms[1],
+            ms[2],
+            ms[3],
+            ms[4],
+            ms[5],
+            ms[6],
+            ms[7]
         );
+        let times: Vec<String> = ms.iter().map(|x| format!("{x:.3}")).collect();
         csv += &format!(
-            "{},{},{:.4},{:.4},{pat},{pit},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            "{},{},{at:.4},{it:.4},{pat},{pit},{}\n",
             c.name().split(' ').next().unwrap_or(""),
             c.conductivity_factor,
-            100.0 * s.at,
-            100.0 * s.it,
-            ms(s.la_first),
-            ms(s.la_last),
-            ms(s.atria_last),
-            ms(s.roof_mean),
-            ms(s.roof_last),
-            ms(s.laa_last),
-            ms(s.ventricles_first),
-            ms(s.ventricles_last)
+            times.join(",")
         );
-        results.push(r);
     }
     println!(
-        "{} cases in {:.2} s (+ set-up {t_setup:.2} s)",
-        cases.len(),
-        t_all.elapsed().as_secs_f64()
+        "{} cases in {t_cases:.2} s (in parallel; + set-up {t_setup:.2} s)",
+        cases.len()
     );
-    // the paper's numbers beside ours
-    let find = |n: &str, k: f64| {
-        results.iter().find(|r| {
-            r.case.name().split(' ').next() == Some(n)
-                && (r.case.conductivity_factor - k).abs() < 1e-12
-        })
-    };
-    let show =
-        |n: &str, k: f64, f: &dyn Fn(&anatomy::case_activation::ActivationSummary) -> f64| {
-            find(n, k).map_or("(case not run)".to_string(), |r| {
-                format!("{:.1} ms", 1e3 * f(&r.summary))
-            })
-        };
-    println!();
-    println!("| quantity | this model | paper |");
-    println!("| --- | --- | --- |");
-    for (q, n, k, f, p) in [
+    // the paper's numbers beside ours (section "Results" and "Reduction of conduction velocity")
+    type Pick = fn(&ActivationSummary) -> f64;
+    let rows: [(&str, &str, f64, Pick, &str); 12] = [
         (
             "LA first activation, control",
             "Control",
             1.0,
-            (&|s: &anatomy::case_activation::ActivationSummary| s.la_first)
-                as &dyn Fn(&anatomy::case_activation::ActivationSummary) -> f64,
+            |s| s.la_first,
             "29 ms",
         ),
         (
             "last atrial activation, control",
             "Control",
             1.0,
-            &|s| s.atria_last,
+            |s| s.atria_last,
             "97 ms",
         ),
         (
             "LA roof activation (patch mean), control",
             "Control",
             1.0,
-            &|s| s.roof_mean,
+            |s| s.roof_mean,
             "about 70 ms",
         ),
         (
             "LA roof activation (patch mean), PVI+AL+RL",
             "PVI+AL+RL",
             1.0,
-            &|s| s.roof_mean,
+            |s| s.roof_mean,
             "about 100 ms",
         ),
         (
             "LA roof activation (patch mean), PVI+RL",
             "PVI+RL",
             1.0,
-            &|s| s.roof_mean,
+            |s| s.roof_mean,
             "(delayed by RL)",
         ),
         (
             "last atrial activation, PVI+AL",
             "PVI+AL",
             1.0,
-            &|s| s.atria_last,
+            |s| s.atria_last,
             "147 ms",
         ),
         (
             "LAA last activation, control",
             "Control",
             1.0,
-            &|s| s.laa_last,
+            |s| s.laa_last,
             "-",
         ),
         (
             "LAA last activation, PVI+AL",
             "PVI+AL",
             1.0,
-            &|s| s.laa_last,
+            |s| s.laa_last,
             "(147 ms total with AL)",
         ),
         (
             "LAA last activation, PVI+AL at 50 % conductivity",
             "PVI+AL",
             0.5,
-            &|s| s.laa_last,
+            |s| s.laa_last,
             "up to 200 ms",
         ),
         (
             "last atrial activation, control at 50 % conductivity",
             "Control",
             0.5,
-            &|s| s.atria_last,
+            |s| s.atria_last,
             "-",
         ),
         (
             "ventricles: first activation",
             "Control",
             1.0,
-            &|s| s.ventricles_first,
+            |s| s.ventricles_first,
             "160 ms (AV delay)",
         ),
         (
             "ventricles: total activation (last - first)",
             "Control",
             1.0,
-            &|s| s.ventricles_last - s.ventricles_first,
+            |s| s.ventricles_last - s.ventricles_first,
             "not stated",
         ),
-    ] {
-        println!("| {q} | {} | {p} |", show(n, k, f));
+    ];
+    println!();
+    println!("| quantity | this model | paper |");
+    println!("| --- | --- | --- |");
+    for (q, n, k, pick, paper) in rows {
+        let ours = results
+            .iter()
+            .find(|r| {
+                r.case.name().split(' ').next() == Some(n)
+                    && (r.case.conductivity_factor - k).abs() < 1e-12
+            })
+            .map_or("(case not run)".to_string(), |r| {
+                format!("{:.1} ms", 1e3 * pick(&r.summary))
+            });
+        println!("| {q} | {ours} | {paper} |");
     }
     std::fs::create_dir_all(&a.out)?;
     std::fs::write(a.out.join("activation.csv"), csv)?;
