@@ -457,11 +457,7 @@ impl FourChamber {
 
     /// Static inflation from the reference at rest to `p` (mmHg per 3D chamber) at time t0:
     /// the initial state, its volumes (mL) and the exact static dV/dp (mL/mmHg).
-    pub fn initial_state(
-        &mut self,
-        p: &[f64],
-        t0: f64,
-    ) -> Result<Initial, String> {
+    pub fn initial_state(&mut self, p: &[f64], t0: f64) -> Result<Initial, String> {
         let t = Instant::now();
         let pa: Vec<f64> = p.iter().map(|x| x * MMHG).collect();
         if let Some(un) = &self.unloading {

@@ -15,8 +15,9 @@
 //! w_k = -w_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2 (w_0 = 1, clamped to [0.2, 4]),
 //! and each static inflation starts from the displacement the iterate aims at, x* - X_{k+1}
 //! (one Newton solve at the full pressure), falling back to load stepping from zero if that fails.
+//! The iteration itself is `heart::unload::unload_with`, shared with the four-chamber body.
 
-use mechanics::{Activation, Loads, MechanicsProblem, ProblemConfig};
+use mechanics::{MechanicsProblem, ProblemConfig};
 
 /// One unloading iterate.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,20 +39,10 @@ pub struct Unloaded {
 }
 
 /// Max nodal distance between X + u and the target.
-pub fn geometry_error(x: &[[f64; 3]], u: &[f64], target: &[[f64; 3]]) -> f64 {
-    x.iter()
-        .zip(target)
-        .enumerate()
-        .map(|(a, (p, q))| {
-            (0..3)
-                .map(|k| (p[k] + u[3 * a + k] - q[k]).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        })
-        .fold(0.0, f64::max)
-}
+pub use heart::unload::geometry_error;
 
-/// Unload `mesh` (the input geometry at pressure `p_pa` on cavity 0) with `cfg`.
+/// Unload `mesh` (the input geometry at pressure `p_pa` on cavity 0) with `cfg`: the iteration
+/// of `heart::unload::unload_with` (one implementation for the LV and the four-chamber body).
 pub fn unload(
     mesh: &fem::TetMesh,
     cfg: &ProblemConfig,
@@ -60,83 +51,35 @@ pub fn unload(
     max_iter: usize,
     n_load_steps: usize,
 ) -> Result<Unloaded, String> {
-    let target = mesh.nodes.clone();
-    let mut x = target.clone();
-    let mut history = Vec::new();
-    let loads = Loads {
-        pressures: vec![p_pa],
-        activation: Activation::None,
-    };
-    let mut guess: Option<Vec<f64>> = None;
-    let mut prev_r: Option<Vec<f64>> = None;
-    let mut w = 1.0f64;
-    for k in 0..max_iter {
-        let mut m = mesh.clone();
-        m.nodes = x.clone();
-        let mut prob = MechanicsProblem::new(m, cfg.clone())
-            .map_err(|e| format!("unloading iterate {k}: reference geometry invalid: {e}"))?;
-        let v_ref = prob.cavity_volume(0);
-        let warm = guess.take().and_then(|g| {
-            let mut st = prob.save_state();
-            st.u = g;
-            st.loads = loads.clone();
-            prob.restore_state(&st);
-            prob.solve_static(&loads, 1).ok()
-        });
-        let rep = match warm {
-            Some(r) => r,
-            None => {
-                let zero = MechanicsProblem::new(prob.mesh.clone(), cfg.clone())
-                    .map_err(|e| format!("unloading iterate {k}: {e}"))?;
-                prob = zero;
-                prob.solve_static(&loads, n_load_steps).map_err(|e| {
-                    format!("unloading iterate {k}: inflation to {p_pa} Pa failed: {e}")
-                })?
-            }
-        };
-        let u = prob.state().u.clone();
-        let err = geometry_error(&x, &u, &target);
-        if !err.is_finite() {
-            return Err(format!("unloading iterate {k}: non-finite geometry error"));
-        }
-        history.push(UnloadIterate {
-            error: err,
-            reference_volume: v_ref,
-            newton_iterations: rep.iterations,
-        });
-        if err < tol_m {
-            return Ok(Unloaded {
-                nodes: x,
-                u,
-                history,
-            });
-        }
-        // r = x* - u - X
-        let r: Vec<f64> = (0..3 * x.len())
-            .map(|d| target[d / 3][d % 3] - u[d] - x[d / 3][d % 3])
-            .collect();
-        if let Some(pr) = &prev_r {
-            let dr: Vec<f64> = r.iter().zip(pr).map(|(a, b)| a - b).collect();
-            let dd: f64 = dr.iter().map(|v| v * v).sum();
-            if dd > 0.0 {
-                let num: f64 = pr.iter().zip(&dr).map(|(a, b)| a * b).sum();
-                w = (-w * num / dd).clamp(0.2, 4.0);
-            }
-        }
-        for (a, xa) in x.iter_mut().enumerate() {
-            for i in 0..3 {
-                xa[i] += w * r[3 * a + i];
-            }
-        }
-        guess = Some(
-            (0..3 * x.len())
-                .map(|d| target[d / 3][d % 3] - x[d / 3][d % 3])
-                .collect(),
-        );
-        prev_r = Some(r);
-    }
-    Err(format!(
-        "unloading did not reach {tol_m:e} m in {max_iter} iterations (errors {:?})",
-        history.iter().map(|h| h.error).collect::<Vec<_>>()
-    ))
+    let un = heart::unload::unload_with(
+        &mesh.nodes,
+        &mesh.tets,
+        &[p_pa],
+        tol_m,
+        max_iter,
+        n_load_steps,
+        |x| {
+            let mut m = mesh.clone();
+            m.nodes = x;
+            MechanicsProblem::new(m, cfg.clone()).map_err(heart::HeartError::from)
+        },
+        |_| {},
+    )
+    .map_err(|e| match e {
+        heart::HeartError::Invalid { msg, .. } => msg,
+        e => format!("unloading: {e}"),
+    })?;
+    Ok(Unloaded {
+        nodes: un.nodes,
+        u: un.u,
+        history: un
+            .history
+            .into_iter()
+            .map(|h| UnloadIterate {
+                error: h.error,
+                reference_volume: h.reference_volumes[0],
+                newton_iterations: h.newton_iterations,
+            })
+            .collect(),
+    })
 }
