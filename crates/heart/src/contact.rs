@@ -15,6 +15,12 @@
 //! paper re-projects along n_a each time; for sliding small against the curvature radius the two
 //! agree). Paper values: k_epi = 10 MPa per metre of gap (Pa/m), d_t = 0.1 mm, d_max = 8 mm.
 //!
+//! The gap is measured from the pair's offset in the reference configuration,
+//! s_a = ((x_a - y_b) - (X_a - Y_b)) . n_a: on the input geometry X_a = Y_b and nothing changes;
+//! on an unloaded reference (where unloading has moved the two surfaces apart or along each
+//! other) the reference stays stress-free, so every unloading iterate is a load-driven problem
+//! (docs/verification-fourchamber.md, "Unloading").
+//!
 //! The gradient and Hessian are exact (n_a depends on the ring of a): with w = x_a - y_b,
 //! N = sum_t (x_q - x_p) x (x_r - x_p), t = (w - s n) / |N|,
 //! grad s = W^T n + J_N^T t and
@@ -89,6 +95,13 @@ pub struct Contact {
 
 fn skew(w: &V3) -> Matrix3<f64> {
     Matrix3::new(0.0, -w[2], w[1], w[2], 0.0, -w[0], -w[1], w[0], 0.0)
+}
+
+/// w = (x_a - y_b) - (X_a - Y_b): the pair's offset relative to its offset in the reference
+/// configuration (zero there: the reference is stress-free; in the input geometry X_a = Y_b).
+fn rel(p: &Pair, x0: &[[f64; 3]], x: &[V3]) -> V3 {
+    let (a, b) = (x0[p.nodes[0] as usize], x0[p.nodes[1] as usize]);
+    x[0] - x[1] - V3::new(a[0] - b[0], a[1] - b[1], a[2] - b[2])
 }
 
 fn pos(x0: &[[f64; 3]], u: &[f64], a: u32) -> V3 {
@@ -240,7 +253,7 @@ impl Contact {
                     .iter()
                     .map(|t| (x[t[1]] - x[t[0]]).cross(&(x[t[2]] - x[t[0]])))
                     .sum();
-                (x[0] - x[1]).dot(&n.normalize())
+                rel(p, x0, &x).dot(&n.normalize())
             })
             .collect()
     }
@@ -279,7 +292,7 @@ impl Contact {
         }
         let nl = nn.norm();
         let n = nn / nl;
-        let w = x[0] - x[1];
+        let w = rel(p, x0, &x);
         let s = w.dot(&n);
         let tv = (w - n * s) / nl;
         // grad s = W^T n + J_N^T t
@@ -522,6 +535,46 @@ mod tests {
                 "Hessian: {max_herr:e} vs {hscale:e}"
             );
         }
+    }
+
+    /// On a reference whose pairs are offset (as after unloading moved the epicardium along and
+    /// away from the pericardium) the reference is stress-free: zero gaps and force at u = 0; a
+    /// displacement gives gradient and Hessian that match central differences there too.
+    #[test]
+    fn offset_reference_is_stress_free() {
+        let m = two_patches();
+        let c = Contact::build(&m, 1, 2, ContactParams::default()).unwrap();
+        let mut x0 = m.nodes.clone();
+        let mut rng = Lcg(7);
+        for p in x0.iter_mut().skip(25) {
+            for v in p.iter_mut() {
+                *v += 1e-3 * rng.next();
+            }
+        }
+        let nd = 3 * m.n_nodes();
+        let zero = vec![0.0; nd];
+        assert!(c.gaps(&x0, &zero).iter().all(|s| *s == 0.0));
+        assert_eq!(c.energy(&x0, &zero), 0.0);
+        let u: Vec<f64> = (0..nd).map(|_| 3e-4 * rng.next()).collect();
+        let (g, h) = global(&c, &x0, &u);
+        let eps = 1e-8;
+        let (mut ge, mut he): (f64, f64) = (0.0, 0.0);
+        for d in 0..nd {
+            let (mut up, mut um) = (u.clone(), u.clone());
+            up[d] += eps;
+            um[d] -= eps;
+            let fd = (c.energy(&x0, &up) - c.energy(&x0, &um)) / (2.0 * eps);
+            ge = ge.max((fd - g[d]).abs());
+            let (gp, _) = global(&c, &x0, &up);
+            let (gm, _) = global(&c, &x0, &um);
+            for i in 0..nd {
+                he = he.max(((gp[i] - gm[i]) / (2.0 * eps) - h[(i, d)]).abs());
+            }
+        }
+        let gs = g.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        let hs = h.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+        eprintln!("offset reference: grad err {ge:e} / {gs:e}, hess err {he:e} / {hs:e}");
+        assert!(gs > 0.0 && ge < 1e-6 * gs && he < 1e-5 * hs);
     }
 
     /// A rigid motion of both surfaces together leaves every gap at zero (the term is frame
