@@ -397,6 +397,26 @@ fn lesions(a: OutArgs) -> anyhow::Result<()> {
         );
     }
     std::fs::write(a.out.join("lesions.csv"), csv)?;
+    {
+        // the paper's activation numbers beside ours: whole-heart eikonal (case_activation) on
+        // the EP mesh of --ep-refine (0: this mesh)
+        use anatomy::case_activation::{ActivationOptions, WholeHeartActivation};
+        let t = Instant::now();
+        let w = WholeHeartActivation::new(
+            &h,
+            ActivationOptions {
+                ep_levels: a.ep_refine,
+                ..Default::default()
+            },
+        )?;
+        let res = w.run_all(&paper_activation_cases()?)?;
+        println!(
+            "\nactivation beside the paper's (whole-heart eikonal, EP mesh {} level(s), {:.2} s; all cases: heart3d mesh activation):",
+            a.ep_refine,
+            t.elapsed().as_secs_f64()
+        );
+        paper_activation_table(&res);
+    }
     let vtu = with_lesion_masks(Vtu::new(&h.mesh).cell_int("region", &h.mesh.regions), &map);
     let ctrl_t: Vec<f64> = ctrl
         .times
@@ -422,180 +442,24 @@ fn lesions(a: OutArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// One 0/1 cell field per lesion, named after it.
-fn with_lesion_masks<'a>(mut vtu: Vtu<'a>, map: &anatomy::lesions::LesionMap) -> Vtu<'a> {
-    for l in Lesion::ALL {
-        let m: Vec<i32> = map.mask(l).iter().map(|&b| b as i32).collect();
-        vtu = vtu.cell_int(l.name(), &m);
+/// The cases [`paper_activation_table`] needs: Control, PVI+AL, PVI+AL+RL, PVI+RL, and Control and
+/// PVI+AL at 50 % atrial conductivity.
+fn paper_activation_cases() -> anyhow::Result<Vec<anatomy::case_activation::ActivationCase>> {
+    use anatomy::case_activation::ActivationCase;
+    let mut v = Vec::new();
+    for n in ["Control", "PVI+AL", "PVI+AL+RL", "PVI+RL"] {
+        v.push(ActivationCase::parse(n)?);
     }
-    vtu
+    for n in ["Control", "PVI+AL"] {
+        v.push(ActivationCase::parse(n)?.with_conductivity(0.5)?);
+    }
+    Ok(v)
 }
 
-/// The lesions on the EP mesh (the myocardium refined `a.ep_refine` times) by the same rules `p`,
-/// next to the mechanics mesh's fractions; VTU with the regions, lesions and the parent mechanics tet.
-fn ep_lesions(
-    h: &Heart,
-    map: &anatomy::lesions::LesionMap,
-    p: &LesionParams,
-    a: &OutArgs,
-) -> anyhow::Result<()> {
-    let t = Instant::now();
-    let (ep, r) = h.ep_heart(a.ep_refine)?;
-    let tr = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let lf = ep.lesions(p)?;
-    let tl = t.elapsed().as_secs_f64();
-    println!(
-        "EP mesh ({} level(s)): {} nodes, {} tets, {} boundary triangles; refinement {tr:.2} s, lesion placement {tl:.2} s",
-        a.ep_refine,
-        ep.mesh.n_nodes(),
-        ep.mesh.n_tets(),
-        ep.mesh.boundary.len()
-    );
-    let la = h.region("LA")?;
-    println!("| lesion / case | mechanics mesh (% of LA) | EP mesh (% of LA) |");
-    println!("| --- | --- | --- |");
-    let mut rows: Vec<(String, Vec<Lesion>)> = Lesion::ALL
-        .iter()
-        .map(|&l| (l.name().to_string(), vec![l]))
-        .collect();
-    rows.extend(
-        anatomy::lesions::CASES
-            .iter()
-            .skip(1)
-            .map(|(n, ls, _, _)| (n.to_string(), ls.to_vec())),
-    );
-    for (name, ls) in &rows {
-        println!(
-            "| {name} | {:.2} | {:.2} |",
-            100.0 * anatomy::lesions::fraction(&h.mesh, la, &map.union(ls)),
-            100.0 * anatomy::lesions::fraction(&ep.mesh, la, &lf.union(ls))
-        );
-    }
-    let parent: Vec<i32> = r.parent.iter().map(|&p| p as i32).collect();
-    let vtu = with_lesion_masks(
-        Vtu::new(&ep.mesh)
-            .cell_int("region", &ep.mesh.regions)
-            .cell_int("mechanics_tet", &parent),
-        &lf,
-    );
-    let path = a
-        .out
-        .join(format!("{}_ep{}_lesions.vtu", stem(&a.mesh), a.ep_refine));
-    let t = Instant::now();
-    vtu.write(&path, Encoding::Base64)?;
-    println!(
-        "wrote {} ({:.2} s)",
-        path.display(),
-        t.elapsed().as_secs_f64()
-    );
-    Ok(())
-}
-
-/// `heart3d mesh activation`: [`anatomy::case_activation::WholeHeartActivation`] for each case.
-fn activation(a: ActivationArgs) -> anyhow::Result<()> {
-    use anatomy::case_activation::{
-        ActivationCase, ActivationOptions, ActivationSummary, WholeHeartActivation,
-    };
-    // the cases first, so that a bad name fails before the set-up
-    let mut cases = Vec::new();
-    for c in &a.cases {
-        if c == "paper" {
-            cases.extend(ActivationCase::study_cases());
-        } else if c == "study" {
-            cases.extend(ActivationCase::study_cases());
-            for k in [0.75, 0.5] {
-                for n in ["Control", "PVI+AL", "PVI+RL"] {
-                    cases.push(ActivationCase::parse(n)?.with_conductivity(k)?);
-                }
-            }
-        } else {
-            cases.push(
-                ActivationCase::parse(c)
-                    .with_context(|| "--case")?
-                    .with_conductivity(a.conductivity)
-                    .with_context(|| "--conductivity")?,
-            );
-        }
-    }
-    let h = load(&a.mesh, &a.tags)?;
-    let t = Instant::now();
-    let w = WholeHeartActivation::new(
-        &h,
-        ActivationOptions {
-            ep_levels: a.ep_refine,
-            ..Default::default()
-        },
-    )?;
-    let t_setup = t.elapsed().as_secs_f64();
-    println!(
-        "EP mesh ({} level(s)): {} nodes, {} tets; set-up (refinement, fields, lesions, sites, ventricular eikonal) {t_setup:.2} s; fast layer {:.1} % of the ventricular tets",
-        a.ep_refine,
-        w.ep.mesh.n_nodes(),
-        w.ep.mesh.n_tets(),
-        100.0 * w.fast_layer.iter().filter(|&&b| b).count() as f64
-            / w.fast_layer.len().max(1) as f64
-    );
-    let laa = if w.laa_is_appendage {
-        "LAA"
-    } else {
-        "LAA stand-in patch"
-    };
-    println!(
-        "| case | AT (%) | paper AT | IT (%) | paper IT | LA first (ms) | LA last (ms) | atria last (ms) | roof mean / last (ms) | {laa} last (ms) | ventricles first / last (ms) |"
-    );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    let mut csv = String::from(
-        "case,conductivity_factor,AT_percent,IT_percent,paper_AT_percent,paper_IT_percent,LA_first_ms,LA_last_ms,atria_last_ms,roof_mean_ms,roof_last_ms,LAA_last_ms,ventricles_first_ms,ventricles_last_ms\n",
-    );
-    let t_all = Instant::now();
-    // the cases in parallel (one rayon task each)
-    let results = w.run_all(&cases)?;
-    let t_cases = t_all.elapsed().as_secs_f64();
-    for r in &results {
-        let (c, s) = (&r.case, &r.summary);
-        let (pat, pit) = match (c.conductivity_factor == 1.0, c.paper_at_it()) {
-            (true, Some((x, y))) => (format!("{x:.2}"), format!("{y:.2}")),
-            _ => ("".into(), "".into()),
-        };
-        // the times of the table and the CSV, in their column order (ms)
-        let ms = [
-            s.la_first,
-            s.la_last,
-            s.atria_last,
-            s.roof_mean,
-            s.roof_last,
-            s.laa_last,
-            s.ventricles_first,
-            s.ventricles_last,
-        ]
-        .map(|x| x * 1e3);
-        let (at, it) = (100.0 * s.at, 100.0 * s.it);
-        println!(
-            "| {} | {at:.2} | {pat} | {it:.2} | {pit} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {:.1} / {:.1} |",
-            c.name(),
-            ms[0],
-            ms[1],
-            ms[2],
-            ms[3],
-            ms[4],
-            ms[5],
-            ms[6],
-            ms[7]
-        );
-        let times: Vec<String> = ms.iter().map(|x| format!("{x:.3}")).collect();
-        csv += &format!(
-            "{},{},{at:.4},{it:.4},{pat},{pit},{}\n",
-            c.name().split(' ').next().unwrap_or(""),
-            c.conductivity_factor,
-            times.join(",")
-        );
-    }
-    println!(
-        "{} cases in {t_cases:.2} s (in parallel; + set-up {t_setup:.2} s)",
-        cases.len()
-    );
-    // the paper's numbers beside ours (section "Results" and "Reduction of conduction velocity")
+/// The paper's activation numbers (section "Results" and "Reduction of conduction velocity")
+/// beside ours, from whichever of the cases were run.
+fn paper_activation_table(results: &[anatomy::case_activation::CaseActivation]) {
+    use anatomy::case_activation::ActivationSummary;
     type Pick = fn(&ActivationSummary) -> f64;
     let rows: [(&str, &str, f64, Pick, &str); 12] = [
         (
@@ -698,6 +562,180 @@ fn activation(a: ActivationArgs) -> anyhow::Result<()> {
             });
         println!("| {q} | {ours} | {paper} |");
     }
+}
+
+/// One 0/1 cell field per lesion, named after it.
+fn with_lesion_masks<'a>(mut vtu: Vtu<'a>, map: &anatomy::lesions::LesionMap) -> Vtu<'a> {
+    for l in Lesion::ALL {
+        let m: Vec<i32> = map.mask(l).iter().map(|&b| b as i32).collect();
+        vtu = vtu.cell_int(l.name(), &m);
+    }
+    vtu
+}
+
+/// The lesions on the EP mesh (the myocardium refined `a.ep_refine` times) by the same rules `p`,
+/// next to the mechanics mesh's fractions; VTU with the regions, lesions and the parent mechanics tet.
+fn ep_lesions(
+    h: &Heart,
+    map: &anatomy::lesions::LesionMap,
+    p: &LesionParams,
+    a: &OutArgs,
+) -> anyhow::Result<()> {
+    let t = Instant::now();
+    let (ep, r) = h.ep_heart(a.ep_refine)?;
+    let tr = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let lf = ep.lesions(p)?;
+    let tl = t.elapsed().as_secs_f64();
+    println!(
+        "EP mesh ({} level(s)): {} nodes, {} tets, {} boundary triangles; refinement {tr:.2} s, lesion placement {tl:.2} s",
+        a.ep_refine,
+        ep.mesh.n_nodes(),
+        ep.mesh.n_tets(),
+        ep.mesh.boundary.len()
+    );
+    let la = h.region("LA")?;
+    println!("| lesion / case | mechanics mesh (% of LA) | EP mesh (% of LA) |");
+    println!("| --- | --- | --- |");
+    let mut rows: Vec<(String, Vec<Lesion>)> = Lesion::ALL
+        .iter()
+        .map(|&l| (l.name().to_string(), vec![l]))
+        .collect();
+    rows.extend(
+        anatomy::lesions::CASES
+            .iter()
+            .skip(1)
+            .map(|(n, ls, _, _)| (n.to_string(), ls.to_vec())),
+    );
+    for (name, ls) in &rows {
+        println!(
+            "| {name} | {:.2} | {:.2} |",
+            100.0 * anatomy::lesions::fraction(&h.mesh, la, &map.union(ls)),
+            100.0 * anatomy::lesions::fraction(&ep.mesh, la, &lf.union(ls))
+        );
+    }
+    let parent: Vec<i32> = r.parent.iter().map(|&p| p as i32).collect();
+    let vtu = with_lesion_masks(
+        Vtu::new(&ep.mesh)
+            .cell_int("region", &ep.mesh.regions)
+            .cell_int("mechanics_tet", &parent),
+        &lf,
+    );
+    let path = a
+        .out
+        .join(format!("{}_ep{}_lesions.vtu", stem(&a.mesh), a.ep_refine));
+    let t = Instant::now();
+    vtu.write(&path, Encoding::Base64)?;
+    println!(
+        "wrote {} ({:.2} s)",
+        path.display(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// `heart3d mesh activation`: [`anatomy::case_activation::WholeHeartActivation`] for each case.
+fn activation(a: ActivationArgs) -> anyhow::Result<()> {
+    use anatomy::case_activation::{ActivationCase, ActivationOptions, WholeHeartActivation};
+    // the cases first, so that a bad name fails before the set-up
+    let mut cases = Vec::new();
+    for c in &a.cases {
+        if c == "paper" {
+            cases.extend(ActivationCase::study_cases());
+        } else if c == "study" {
+            cases.extend(ActivationCase::study_cases());
+            for k in [0.75, 0.5] {
+                for n in ["Control", "PVI+AL", "PVI+RL"] {
+                    cases.push(ActivationCase::parse(n)?.with_conductivity(k)?);
+                }
+            }
+        } else {
+            cases.push(
+                ActivationCase::parse(c)
+                    .with_context(|| "--case")?
+                    .with_conductivity(a.conductivity)
+                    .with_context(|| "--conductivity")?,
+            );
+        }
+    }
+    let h = load(&a.mesh, &a.tags)?;
+    let t = Instant::now();
+    let w = WholeHeartActivation::new(
+        &h,
+        ActivationOptions {
+            ep_levels: a.ep_refine,
+            ..Default::default()
+        },
+    )?;
+    let t_setup = t.elapsed().as_secs_f64();
+    println!(
+        "EP mesh ({} level(s)): {} nodes, {} tets; set-up (refinement, fields, lesions, sites, ventricular eikonal) {t_setup:.2} s; fast layer {:.1} % of the ventricular tets",
+        a.ep_refine,
+        w.ep.mesh.n_nodes(),
+        w.ep.mesh.n_tets(),
+        100.0 * w.fast_layer.iter().filter(|&&b| b).count() as f64
+            / w.fast_layer.len().max(1) as f64
+    );
+    let laa = if w.laa_is_appendage {
+        "LAA"
+    } else {
+        "LAA stand-in patch"
+    };
+    println!(
+        "| case | AT (%) | paper AT | IT (%) | paper IT | LA first (ms) | LA last (ms) | atria last (ms) | roof mean / last (ms) | {laa} last (ms) | ventricles first / last (ms) |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut csv = String::from(
+        "case,conductivity_factor,AT_percent,IT_percent,paper_AT_percent,paper_IT_percent,LA_first_ms,LA_last_ms,atria_last_ms,roof_mean_ms,roof_last_ms,LAA_last_ms,ventricles_first_ms,ventricles_last_ms\n",
+    );
+    let t_all = Instant::now();
+    // the cases in parallel (one rayon task each)
+    let results = w.run_all(&cases)?;
+    let t_cases = t_all.elapsed().as_secs_f64();
+    for r in &results {
+        let (c, s) = (&r.case, &r.summary);
+        let (pat, pit) = match (c.conductivity_factor == 1.0, c.paper_at_it()) {
+            (true, Some((x, y))) => (format!("{x:.2}"), format!("{y:.2}")),
+            _ => ("".into(), "".into()),
+        };
+        // the times of the table and the CSV, in their column order (ms)
+        let ms = [
+            s.la_first,
+            s.la_last,
+            s.atria_last,
+            s.roof_mean,
+            s.roof_last,
+            s.laa_last,
+            s.ventricles_first,
+            s.ventricles_last,
+        ]
+        .map(|x| x * 1e3);
+        let (at, it) = (100.0 * s.at, 100.0 * s.it);
+        println!(
+            "| {} | {at:.2} | {pat} | {it:.2} | {pit} | {:.1} | {:.1} | {:.1} | {:.1} / {:.1} | {:.1} | {:.1} / {:.1} |",
+            c.name(),
+            ms[0],
+            ms[1],
+            ms[2],
+            ms[3],
+            ms[4],
+            ms[5],
+            ms[6],
+            ms[7]
+        );
+        let times: Vec<String> = ms.iter().map(|x| format!("{x:.3}")).collect();
+        csv += &format!(
+            "{},{},{at:.4},{it:.4},{pat},{pit},{}\n",
+            c.name().split(' ').next().unwrap_or(""),
+            c.conductivity_factor,
+            times.join(",")
+        );
+    }
+    println!(
+        "{} cases in {t_cases:.2} s (in parallel; + set-up {t_setup:.2} s)",
+        cases.len()
+    );
+    paper_activation_table(&results);
     std::fs::create_dir_all(&a.out)?;
     std::fs::write(a.out.join("activation.csv"), csv)?;
     if !a.no_vtu {
