@@ -7,7 +7,10 @@ load-step control (first increment 1/steps, halved on failure, doubled after a s
 iterations). Prints one JSON object.
 
 Usage (in the venv with dolfinx-solver-real; its MPI needs LD_LIBRARY_PATH=<venv>/lib):
-    python dolfinx_land.py MESH_FILE PROBLEM [--steps N] [--linesearch bt|basic]
+    python dolfinx_land.py MESH_FILE PROBLEM [--steps N] [--linesearch bt|basic] [--rtol R]
+        [--ksp preonly|gmres]
+--rtol R replaces the 1e-9 of the convergence test (at level 16 of problem 1, |f_ext| at 1/4 load
+is 3.7e-7 N, and 1e-9 of it lies below dolfinx's round-off floor of |R|, 1.3e-15 N).
 """
 
 import argparse
@@ -52,6 +55,8 @@ def main():
     ap.add_argument("--steps", type=int, default=1)
     ap.add_argument("--linesearch", default="bt")
     ap.add_argument("--max-it", type=int, default=60)
+    ap.add_argument("--rtol", type=float, default=1e-9)
+    ap.add_argument("--ksp", default="preonly", help="preonly (one MUMPS solve) or gmres")
     a = ap.parse_args()
     t_setup = time.perf_counter()
     nodes, tets, facets, probes = read_mesh(a.mesh)
@@ -99,12 +104,15 @@ def main():
         "snes_type": "newtonls",
         "snes_linesearch_type": a.linesearch,
         "snes_max_it": a.max_it,
-        "snes_rtol": 1e-9,
+        "snes_rtol": a.rtol,
         "snes_stol": 0.0,
-        "ksp_type": "preonly",
+        "ksp_type": a.ksp,
         "pc_type": "lu",
         "pc_factor_mat_solver_type": "mumps",
     }
+    if a.ksp == "gmres":
+        # GMRES on the exact Jacobian preconditioned by its MUMPS LU: iterative refinement
+        opts.update({"ksp_rtol": 1e-12, "ksp_atol": 0.0, "ksp_max_it": 20})
     problem = NonlinearProblem(R, u, bcs=[bc], petsc_options_prefix="land_", petsc_options=opts)
     snes = problem.solver
     snes.setConvergenceHistory(length=1000, reset=True)
@@ -128,11 +136,13 @@ def main():
         saved = u.x.array.copy()
         scale = fext_norm(st * pressure)
         p.value = st * pressure
-        snes.setTolerances(rtol=1e-9, atol=1e-9 * scale, max_it=a.max_it)
+        snes.setTolerances(rtol=a.rtol, atol=a.rtol * scale, max_it=a.max_it)
         problem.solve()
         reason = snes.getConvergedReason()
         n = snes.getIterationNumber()
         h = snes.getConvergenceHistory()[0][: n + 1]
+        print(f"increment to {st:.6f}: SNES reason {int(reason)}, {n} its, |R| {[f'{x:.2e}' for x in h]}",
+              file=sys.stderr, flush=True)
         if reason > 0:
             its += n
             steps += 1

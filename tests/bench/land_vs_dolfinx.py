@@ -7,7 +7,9 @@ table: Newton iterations (converged steps + failed attempts), load steps, solve 
 compilation and imports included), peak resident memory and the benchmark quantity.
 
 Usage (from the repository root, after `cargo build --release -p mechanics --example land_peer`):
-    python3 tests/bench/land_vs_dolfinx.py --venv VENV [--cases 1:4,1:8,2:1] [--lag N]
+    python3 tests/bench/land_vs_dolfinx.py --venv VENV [--cases 1:4,1:8,1:16:4,2:1] [--lag N]
+A case is PROBLEM:LEVEL[:STEPS[:RTOL]]; both codes then start with the increment 1/STEPS (default 1)
+and converge at |R| <= RTOL max(|R_0|, |f_ext|) (default 1e-9).
 VENV: a Python 3.12 venv with `pip install dolfinx-solver-real` (its MPI needs VENV/lib on
 LD_LIBRARY_PATH; set here).
 """
@@ -55,30 +57,33 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in a.cases.split(","):
-            prob, level = case.split(":")
+            prob, level, *rest = case.split(":")
+            steps = rest[0] if rest else "1"
+            rtol = rest[1] if len(rest) > 1 else "1e-9"
             mesh = os.path.join(tmp, f"p{prob}l{level}.txt")
             subprocess.run([a.bin, prob, level, "--mesh", mesh, "--mesh-only"], check=True)
-            ours = run([a.bin, prob, level, "--lag", str(a.lag)])
+            ours = run([a.bin, prob, level, "--lag", str(a.lag), "--steps", steps, "--rtol", rtol])
             peer = run(
-                [py, os.path.join(here, "dolfinx_land.py"), mesh, prob, "--linesearch", a.linesearch],
+                [py, os.path.join(here, "dolfinx_land.py"), mesh, prob, "--linesearch", a.linesearch,
+                 "--steps", steps, "--rtol", rtol],
                 env,
             )
             for r in (ours, peer):
                 print(json.dumps(r), file=sys.stderr)
-                rows.append((prob, level, r))
+                rows.append((prob, level, f"1/{steps}, {rtol}", r))
     q = {"1": ["tip_z"], "2": ["apex_endo_z", "apex_epi_z"]}
-    print("| problem | level | tets | code | Newton its (failed) | load steps | solve wall | solve CPU | "
-          "CPU per it | process wall | process CPU | peak RSS | quantity (mm) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for prob, level, r in rows:
+    print("| problem | level | first increment, rtol | tets | code | Newton its (failed) | load steps | solve wall | "
+          "solve CPU | CPU per it | process wall | process CPU | peak RSS | quantity (mm) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for prob, level, steps, r in rows:
         if "error" in r:
-            print(f"| {prob} | {level} | - | {r['code']} | {r['error']} | | | | | {r['process_wall_s']:.2f} s "
+            print(f"| {prob} | {level} | {steps} | - | {r['code']} | {r['error']} | | | | | {r['process_wall_s']:.2f} s "
                   f"| {r['cpu_s']:.2f} s | {r['max_rss_mb']:.0f} MB | - |")
             continue
         its = r["iterations"] + r["failed_iterations"]
         qs = " / ".join(f"{r[k]:.4f}" for k in q[prob])
         print(
-            f"| {prob} | {level} | {r['tets']} | {r['code']} | {r['iterations']} ({r['failed_iterations']}) "
+            f"| {prob} | {level} | {steps} | {r['tets']} | {r['code']} | {r['iterations']} ({r['failed_iterations']}) "
             f"| {r['load_steps']} | {r['wall_s']:.2f} s | {r['solve_cpu_s']:.2f} s "
             f"| {r['solve_cpu_s'] / max(its, 1):.3f} s "
             f"| {r['process_wall_s']:.2f} s | {r['cpu_s']:.2f} s | {r['max_rss_mb']:.0f} MB | {qs} |"

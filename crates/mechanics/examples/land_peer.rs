@@ -1,7 +1,8 @@
 //! Our side of the dolfinx comparison (tests/bench/land_vs_dolfinx.py): Land problem 1 or 2 at a
 //! level with P1 tets, optionally writing the mesh for the peer first.
 //!
-//! `land_peer PROBLEM LEVEL [--mesh FILE] [--steps N] [--lag N] [--no-krylov] [--grow N] [--mesh-only]`
+//! `land_peer PROBLEM LEVEL [--mesh FILE] [--steps N] [--lag N] [--rtol R] [--no-krylov] [--grow N]
+//! [--mesh-only]`
 //!
 //! Mesh file (text, SI units): `nodes N` then N lines `x y z`; `tets M` then M lines of 4 node
 //! indices (0-based, our orientation); `facets K` then K lines `a b c marker` (marker 1: clamped,
@@ -29,8 +30,7 @@ fn cpu_s() -> f64 {
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
-    let usage =
-        "land_peer PROBLEM LEVEL [--mesh FILE] [--steps N] [--lag N] [--no-krylov] [--grow N]";
+    let usage = "land_peer PROBLEM LEVEL [--mesh FILE] [--steps N] [--lag N] [--rtol R] [--no-krylov] [--grow N]";
     let problem: u8 = a.get(1).and_then(|s| s.parse().ok()).expect(usage);
     let level: usize = a.get(2).and_then(|s| s.parse().ok()).expect(usage);
     let opt = |k: &str| a.iter().position(|x| x == k).map(|i| a[i + 1].clone());
@@ -40,6 +40,9 @@ fn main() {
         lagged_krylov_max: opt("--lag").map_or(0, |s| s.parse().expect(usage)),
         ..Default::default()
     };
+    if let Some(t) = opt("--rtol") {
+        newton.rtol = t.parse().expect(usage);
+    }
     if let Some(g) = opt("--grow") {
         newton.grow_below = g.parse().expect(usage);
     }
