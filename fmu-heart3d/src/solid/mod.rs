@@ -81,6 +81,10 @@ pub struct SolidTable {
     /// VTU output interval (s); 0: none
     pub vtu_interval: Option<f64>,
     pub newton_rtol: Option<f64>,
+    /// Newton of the Newmark steps: "modified" (stale factorization, linear rate), "exact"
+    /// (GMRES on the current K_G preconditioned by the held factorization) or "auto" (default:
+    /// modified while K_G is symmetric, exact once it is not)
+    pub newmark_newton: Option<String>,
     /// Rayleigh damping [alpha1 (1/s), alpha2 (s)] (paper: 500, 0.005)
     pub rayleigh: Option<[f64; 2]>,
     /// "generalized-alpha" (default, `rho_inf`) or "newmark" (`newmark` = [beta, gamma])
@@ -111,6 +115,7 @@ pub struct SolidSpec {
     pub output: Option<PathBuf>,
     pub vtu_interval: f64,
     pub newton_rtol: f64,
+    pub newmark_newton: newmark::NewtonMode,
     pub cycle_length: f64,
     pub rayleigh: [f64; 2],
     pub integrator: newmark::Integrator,
@@ -135,6 +140,7 @@ impl Default for SolidSpec {
             output: None,
             vtu_interval: 0.0,
             newton_rtol: 1e-10,
+            newmark_newton: newmark::NewtonMode::Auto,
             cycle_length: 1.2,
             rayleigh: [500.0, 0.005],
             integrator: newmark::Integrator::GeneralizedAlpha { rho_inf: 0.5 },
@@ -319,6 +325,19 @@ impl SolidSpec {
                 return bad("newton_rtol", format!("must be in [1e-14, 1e-6], got {x}"));
             }
             s.newton_rtol = x;
+        }
+        if let Some(m) = &t.newmark_newton {
+            s.newmark_newton = match m.as_str() {
+                "auto" => newmark::NewtonMode::Auto,
+                "modified" => newmark::NewtonMode::Modified,
+                "exact" => newmark::NewtonMode::Exact,
+                _ => {
+                    return bad(
+                        "newmark_newton",
+                        format!("must be \"auto\", \"modified\" or \"exact\", got {m:?}"),
+                    );
+                }
+            };
         }
         if let Some(r) = t.rayleigh {
             if !(r[0] >= 0.0 && r[0] <= 1e4 && r[1] >= 0.0 && r[1] <= 0.1) {
@@ -565,6 +584,10 @@ impl SolidLv {
         let newmark = if prob.block() == 3 {
             Some(
                 newmark::Newmark::new(&mut prob, endo, cfg.dynamics, spec.integrator, cfg.newton)
+                    .map(|mut n| {
+                        n.set_mode(spec.newmark_newton);
+                        n
+                    })
                     .map_err(|e| err_s("Newmark solver", e))?,
             )
         } else {
@@ -1033,6 +1056,10 @@ mod tests {
             (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nactivation_onset = 0.9\n",
                 vec!["activation_onset", "within the cycle"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nnewmark_newton = \"fast\"\n",
+                vec!["heart.LV.solid.newmark_newton", "\"exact\""],
             ),
         ] {
             let e =

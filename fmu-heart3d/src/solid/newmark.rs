@@ -39,12 +39,22 @@
 //!   factorization plus ln(|G| / tol) / ln(1 / rho_f) of them, rho_f the geometric mean of the
 //!   contractions observed right after refreshes, all costs measured as the run goes;
 //! * dV/dp = (dV/du) du/dp with du/dp = -K_G^{-1} dR/dp from the exact K_G at the converged u (one
-//!   tangent assembly, one factorization, one solve), computed only when asked.
+//!   tangent assembly, one factorization, one solve), computed only when asked;
+//! * exact Newton ([`NewtonMode`]; issue 17, the Newton of crates/mechanics): each iteration
+//!   assembles K_G(u) (at a trial point together with its residual) and solves K_G du = -G by
+//!   GMRES preconditioned by the held LDL^T (of an earlier iterate, try or step; of the symmetric
+//!   part when K_G is not symmetric), refactorized only when GMRES needs more than 10 products;
+//!   dV/dp the same way. On the symmetric LV scenes it needs 1.5x fewer iterations but costs
+//!   about 20 % more step time than the modified Newton (a tangent assembly per iteration against
+//!   a residual: docs/performance-mechanics.md), so `Auto` keeps the modified Newton while K_G is
+//!   symmetric and switches to exact Newton, instead of the general LU, once it is not.
 //!
 //! Converged when |G| <= rtol |f_p| + atol with |f_p| the norm of the reference-configuration
 //! pressure load at max(|p|, 1 mmHg) (the scale of `MechanicsProblem`'s own criterion).
 
+use fem::pattern::Pattern;
 use fem::solver::{Ldlt, SparseLu, apply_dirichlet};
+use mechanics::krylov::gmres;
 use mechanics::surface::{area_vector, pos};
 use mechanics::{Dynamics, Error, Loads, MechanicsProblem, NewtonOptions, State};
 use std::time::Instant;
@@ -174,6 +184,20 @@ impl Integrator {
     }
 }
 
+/// Which Newton iteration solves the step equations G(u) = 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NewtonMode {
+    /// modified Newton with the stale factorization while K_G is symmetric (measured faster on
+    /// the LV scenes: docs/performance-mechanics.md); exact Newton once a non-symmetric K_G is met
+    Auto,
+    /// always the modified Newton (the general LU for a non-symmetric K_G)
+    Modified,
+    /// always exact Newton steps: K_G(u) assembled each iteration, GMRES preconditioned by the
+    /// held LDL^T (of K_G or its symmetric part), refactorized when GMRES needs more than
+    /// `lagged_krylov_max` (default 10) products
+    Exact,
+}
+
 /// The step solver (a workspace: factorization, warm-start data; the mechanical state itself is
 /// passed in and returned).
 pub struct Newmark {
@@ -189,6 +213,11 @@ pub struct Newmark {
     lu_active: bool,
     /// the step size of the factorized K_G (None: nothing factorized)
     factored_h: Option<f64>,
+    /// a factorization of some K_G is held (a GMRES preconditioner for the exact Newton)
+    held: bool,
+    mode: NewtonMode,
+    /// exact Newton steps (mode Exact, or Auto after a non-symmetric K_G)
+    exact: bool,
     endo: Vec<[u32; 3]>,
     /// |f_p| per Pa in the reference configuration
     unit_load: f64,
@@ -250,6 +279,13 @@ impl Newmark {
             lu: None,
             lu_active: false,
             factored_h: None,
+            held: false,
+            mode: if newton.lagged_krylov_max > 0 {
+                NewtonMode::Exact
+            } else {
+                NewtonMode::Auto
+            },
+            exact: newton.lagged_krylov_max > 0,
             endo,
             unit_load: 0.0,
             start: None,
@@ -260,6 +296,13 @@ impl Newmark {
         let zero = vec![0.0; prob.n_dofs()];
         s.unit_load = norm(&s.pressure_load(prob, &zero));
         Ok(s)
+    }
+
+    /// Choose the Newton iteration (`new` picks Exact when `newton.lagged_krylov_max` > 0, else
+    /// Auto).
+    pub fn set_mode(&mut self, mode: NewtonMode) {
+        self.mode = mode;
+        self.exact = mode == NewtonMode::Exact;
     }
 
     /// dR/dp (per Pa) at displacement u: A/3 at each vertex of the pressure triangles, fixed
@@ -370,8 +413,33 @@ impl Newmark {
         loads: &Loads,
     ) -> Result<Vec<f64>, Error> {
         let t0 = Instant::now();
+        let r = prob.residual(u, loads)?;
+        self.complete_residual(prob, u, r, t0)
+    }
+
+    /// G(u) and K_G(u) from one assembly (the exact Newton's trial points).
+    fn residual_and_kg(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        loads: &Loads,
+    ) -> Result<(Vec<f64>, Vec<f64>), Error> {
+        let t0 = Instant::now();
+        let (r, kv) = prob.tangent_raw(u, loads)?;
+        let kv = self.complete_kg(prob, kv, t0);
+        let r = self.complete_residual(prob, u, r, Instant::now())?;
+        Ok((r, kv))
+    }
+
+    /// G(u) from the internal minus pressure forces `r` at u.
+    fn complete_residual(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        mut r: Vec<f64>,
+        t0: Instant,
+    ) -> Result<Vec<f64>, Error> {
         let st = self.start.as_ref().expect("start set");
-        let mut r = prob.residual(u, loads)?;
         let (am, af) = (self.alpha_m, self.alpha_f);
         if let Some(r_n) = &st.r_n {
             r.iter_mut()
@@ -410,10 +478,26 @@ impl Newmark {
 
     /// Assemble and factorize K_G at u.
     fn refresh(&mut self, prob: &MechanicsProblem, u: &[f64], loads: &Loads) -> Result<(), Error> {
-        let t0 = Instant::now();
         self.factored_h = None;
+        let kv = self.assemble_kg(prob, u, loads)?;
+        self.factor_kg(prob.pattern(), &kv, false)
+    }
+
+    /// K_G at u (Dirichlet rows and columns replaced by the identity).
+    fn assemble_kg(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        loads: &Loads,
+    ) -> Result<Vec<f64>, Error> {
+        let t0 = Instant::now();
+        let (_, kv) = prob.tangent_raw(u, loads)?;
+        Ok(self.complete_kg(prob, kv, t0))
+    }
+
+    /// K_G from the internal minus pressure force tangent `kv`.
+    fn complete_kg(&mut self, prob: &MechanicsProblem, mut kv: Vec<f64>, t0: Instant) -> Vec<f64> {
         let st = self.start.as_ref().expect("start set");
-        let (_, mut kv) = prob.tangent_raw(u, loads)?;
         let c0 = self.c0(st.h);
         let (am, af) = (self.alpha_m, self.alpha_f);
         let cm = c0 * ((1.0 - am) + (1.0 - af) * self.dynamics.alpha1 * self.dynamics.gamma * st.h);
@@ -428,28 +512,131 @@ impl Newmark {
             kv.iter_mut().zip(k0).for_each(|(k, m)| *k += ck * m);
         }
         apply_dirichlet(prob.pattern(), &mut kv, None, prob.fixed(), None);
-        let h = st.h;
-        let t1 = Instant::now();
         self.counters.tangents += 1;
-        self.counters.tangent_s += (t1 - t0).as_secs_f64();
+        self.counters.tangent_s += t0.elapsed().as_secs_f64();
+        kv
+    }
+
+    /// Factorize K_G = `kv` of the current step: LDL^T when symmetric; otherwise LDL^T of the
+    /// symmetric part when `symmetric_part` (a preconditioner for GMRES on `kv`), else the LU.
+    fn factor_kg(
+        &mut self,
+        pattern: &Pattern,
+        kv: &[f64],
+        symmetric_part: bool,
+    ) -> Result<(), Error> {
+        let t1 = Instant::now();
+        let h = self.start.as_ref().expect("start set").h;
+        self.factored_h = None;
         let vmax = kv.iter().fold(0.0f64, |a, b| a.max(b.abs()));
         let asym = kv
             .iter()
             .zip(&self.transpose_slot)
             .fold(0.0f64, |a, (v, &t)| a.max((v - kv[t]).abs()));
-        if asym <= 1e-12 * vmax && self.ldlt.factor(&kv).is_ok() {
+        let sym;
+        if asym > 1e-12 * vmax && self.mode == NewtonMode::Auto && !self.exact {
+            // a non-symmetric K_G: exact Newton from now on instead of the general LU
+            self.exact = true;
+        }
+        let kf = if asym <= 1e-12 * vmax {
+            kv
+        } else if symmetric_part || self.exact {
+            sym = kv
+                .iter()
+                .zip(&self.transpose_slot)
+                .map(|(v, &t)| 0.5 * (v + kv[t]))
+                .collect::<Vec<f64>>();
+            &sym
+        } else {
+            &[][..]
+        };
+        if !kf.is_empty() && self.ldlt.factor(kf).is_ok() {
             self.lu_active = false;
         } else {
             if self.lu.is_none() {
-                self.lu = Some(SparseLu::new(prob.pattern())?);
+                self.lu = Some(SparseLu::new(pattern)?);
             }
-            self.lu.as_mut().unwrap().factor(&kv)?;
+            self.lu.as_mut().unwrap().factor(kv)?;
             self.lu_active = true;
         }
         self.factored_h = Some(h);
+        self.held = true;
         self.counters.factorizations += 1;
         self.counters.factor_s += t1.elapsed().as_secs_f64();
         Ok(())
+    }
+
+    /// Exact Newton direction: x with |kv x - b| <= tol by GMRES on K_G = `kv`, preconditioned by
+    /// the factorization held (of an earlier iterate, try, step or step size) when it converges
+    /// in `lagged_krylov_max` products; otherwise `kv` (its symmetric part) is factorized and
+    /// preconditions GMRES (exact in one product when symmetric), the LU as the last resort.
+    fn exact_direction(
+        &mut self,
+        pattern: &Pattern,
+        kv: &[f64],
+        b: &[f64],
+        tol: f64,
+    ) -> Result<(Vec<f64>, bool), Error> {
+        let nmax = match self.newton.lagged_krylov_max {
+            0 => 10,
+            n => n,
+        };
+        if self.held && !self.lu_active {
+            let t0 = Instant::now();
+            let ldlt = &self.ldlt;
+            let mut products = 0;
+            let (x, o) = gmres(
+                b,
+                tol,
+                nmax,
+                nmax,
+                |x, y| pattern.mul_vec(kv, x, y),
+                |v| {
+                    products += 1;
+                    ldlt.solve_in_place(v)
+                },
+            )?;
+            self.counters.triangular_solves += products;
+            self.counters.solve_s += t0.elapsed().as_secs_f64();
+            if o.converged {
+                return Ok((x, false));
+            }
+        }
+        self.factor_kg(pattern, kv, true)?;
+        let t0 = Instant::now();
+        let out = if self.lu_active {
+            let mut x = b.to_vec();
+            self.lu.as_ref().unwrap().solve_in_place(&mut x)?;
+            self.counters.triangular_solves += 1;
+            Ok((x, true))
+        } else {
+            let ldlt = &self.ldlt;
+            let mut products = 0;
+            let (x, o) = gmres(
+                b,
+                tol,
+                100,
+                50,
+                |x, y| pattern.mul_vec(kv, x, y),
+                |v| {
+                    products += 1;
+                    ldlt.solve_in_place(v)
+                },
+            )?;
+            self.counters.triangular_solves += products;
+            if o.converged {
+                Ok((x, true))
+            } else {
+                // GMRES preconditioned by the symmetric part stalled: not a Newton step
+                Err(Error::NotConverged {
+                    iters: o.iterations,
+                    residual: o.residual,
+                    history: vec![],
+                })
+            }
+        };
+        self.counters.solve_s += t0.elapsed().as_secs_f64();
+        out
     }
 
     fn solve(&mut self, rhs: &mut [f64]) -> Result<(), Error> {
@@ -554,6 +741,8 @@ impl Newmark {
         let mut history = vec![rn];
         // whether the factorization was made at the current iterate
         let mut fresh = false;
+        // exact Newton: K_G at the current iterate when it came with its residual
+        let mut kv_at_u: Option<Vec<f64>> = None;
         let mut it = 0;
         while rn > tol {
             if it >= opts.max_iter {
@@ -562,6 +751,67 @@ impl Newmark {
                     residual: rn,
                     history,
                 });
+            }
+            if self.exact {
+                // exact Newton: K_G(u) assembled, its system solved by GMRES preconditioned by
+                // the held factorization; linear tolerance as in MechanicsProblem's Newton
+                let kv = match kv_at_u.take() {
+                    Some(kv) => kv,
+                    None => self.assemble_kg(prob, &u, loads)?,
+                };
+                let hmax = history.iter().fold(0.0f64, |a, &b| a.max(b));
+                let tol_lin = ((rn / hmax).min(1e-6) * rn).max(0.1 * tol);
+                let b: Vec<f64> = r.iter().map(|x| -x).collect();
+                let (du, fresh) = self.exact_direction(prob.pattern(), &kv, &b, tol_lin)?;
+                let mut alpha = 1.0;
+                let mut halvings = 0;
+                // the trial's tangent comes with its residual (one assembly) unless the step is
+                // predicted to converge: linear residual |K du + r| <= tol_lin, plus the
+                // quadratic term estimated from the last contraction
+                let predicted = tol_lin + rn * (rn / history[history.len().max(2) - 2]);
+                let with_kg = it > 0 && predicted > tol || it == 0 && rn > 1e3 * tol;
+                let (ut, rt, rtn) = loop {
+                    let ut: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + alpha * b).collect();
+                    let ev = if with_kg {
+                        self.residual_and_kg(prob, &ut, loads).map(|(r, k)| {
+                            kv_at_u = Some(k);
+                            r
+                        })
+                    } else {
+                        self.residual(prob, &ut, loads)
+                    };
+                    match ev {
+                        Ok(rt) => {
+                            let rtn = norm(&rt);
+                            if rtn < 1e8 * history[0].max(opts.atol) {
+                                break (ut, rt, rtn);
+                            }
+                            kv_at_u = None;
+                        }
+                        Err(Error::Inverted { .. } | Error::NonFinite) => {}
+                        Err(e) => return Err(e),
+                    }
+                    if halvings >= opts.max_halvings {
+                        return Err(Error::NotConverged {
+                            iters: it + 1,
+                            residual: rn,
+                            history,
+                        });
+                    }
+                    halvings += 1;
+                    alpha *= 0.5;
+                };
+                let rate = rtn / rn;
+                if fresh && rate > 0.0 {
+                    self.counters.fresh_log_rate += rate.ln().max(-30.0);
+                    self.counters.fresh_updates += 1;
+                }
+                u = ut;
+                r = rt;
+                rn = rtn;
+                history.push(rn);
+                it += 1;
+                continue;
             }
             if self.factored_h.is_none() {
                 self.refresh(prob, &u, loads)?;
@@ -703,14 +953,21 @@ impl Newmark {
             self.set_start(prob, &from, h)?;
             self.last = None;
         }
-        self.refresh(prob, &end.u, &end.loads)?;
         let s = 1.0 - self.alpha_f;
         let mut dudp: Vec<f64> = self
             .pressure_load(prob, &end.u)
             .iter()
             .map(|x| -s * x)
             .collect();
-        self.solve(&mut dudp)?;
+        if self.exact {
+            // exact K_G at end.u, solved by GMRES with the held factorization (to 1e-10)
+            let kv = self.assemble_kg(prob, &end.u, &end.loads)?;
+            let tol = 1e-10 * norm(&dudp);
+            dudp = self.exact_direction(prob.pattern(), &kv, &dudp, tol)?.0;
+        } else {
+            self.refresh(prob, &end.u, &end.loads)?;
+            self.solve(&mut dudp)?;
+        }
         let g = prob.cavity_volume_gradient(0);
         let dvdp = g.iter().zip(&dudp).map(|(a, b)| a * b).sum::<f64>();
         match &mut self.last {
@@ -730,12 +987,13 @@ mod tests {
     use crate::solid::{MMHG as PA_PER_MMHG, SolidLv, SolidSpec};
     use mechanics::Activation;
 
-    fn lv(rayleigh: [f64; 2]) -> SolidLv {
+    fn lv(rayleigh: [f64; 2], newmark_newton: NewtonMode) -> SolidLv {
         SolidLv::new(SolidSpec {
             mesh: [2, 6, 8],
             unloading: false,
             rayleigh,
             integrator: Integrator::PAPER,
+            newmark_newton,
             ..Default::default()
         })
         .unwrap()
@@ -786,14 +1044,20 @@ mod tests {
         }
     }
 
-    /// The warm-started modified Newton reaches the same step solution as the full Newton of
+    /// The warm-started Newton, modified (stale factorization) and exact (lagged factorization
+    /// and GMRES), reaches the same step solution as the full Newton of
     /// `MechanicsProblem::newmark_step` (an independent implementation of the same equations),
     /// for a first try and for further tries of the same step at other pressures, with and
     /// without stiffness-proportional damping, in diastole and during contraction.
     #[test]
     fn matches_mechanics_newmark_step() {
-        for rayleigh in [[500.0, 0.0], [500.0, 0.005]] {
-            let mut lv = lv(rayleigh);
+        for (rayleigh, krylov) in [
+            ([500.0, 0.0], NewtonMode::Modified),
+            ([500.0, 0.005], NewtonMode::Modified),
+            ([500.0, 0.0], NewtonMode::Exact),
+            ([500.0, 0.005], NewtonMode::Exact),
+        ] {
+            let mut lv = lv(rayleigh, krylov);
             let mut st = lv.initial_state(8.0, 0.0).unwrap().state;
             let h = 2e-3;
             let mut worst: f64 = 0.0;
@@ -839,7 +1103,7 @@ mod tests {
                         .collect::<Vec<_>>(),
                 ) / norm(&theirs.a).max(1e-30);
                 eprintln!(
-                    "rayleigh {rayleigh:?} t {:.3} p {p}: {} updates, |du| rel {err:.2e}, |da| rel {ea:.2e}",
+                    "rayleigh {rayleigh:?} {krylov:?} t {:.3} p {p}: {} updates, |du| rel {err:.2e}, |da| rel {ea:.2e}",
                     st.t, ours.iterations
                 );
                 worst = worst.max(err).max(ea);
