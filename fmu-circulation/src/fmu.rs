@@ -331,10 +331,31 @@ impl FmuModel for CirculationFmu {
         self.model.clone()
     }
 
+    /// The parameters (fixed after initialization) and the tolerance stay the instance's own: a
+    /// state from another run (`cosim run --from`, e.g. the control's limit cycle for an
+    /// ablation case) brings the dynamic state, never the other run's parameters. Within a run
+    /// this is the same as restoring them.
     fn restore_state(&mut self, s: &Circulation) {
+        let params = std::mem::take(&mut self.model.params);
+        let rtol = self.model.rtol;
         self.model = s.clone();
+        if params.len() == self.model.params.len() {
+            self.model.params = params;
+            self.model.rtol = rtol;
+        }
         self.cache = None;
         self.started = true;
+    }
+
+    fn check_state(&self, s: &Circulation) -> Result<(), String> {
+        if s.params.len() != self.model.params.len() {
+            return Err(format!(
+                "the state has {} parameters, this circulation {}",
+                s.params.len(),
+                self.model.params.len()
+            ));
+        }
+        Ok(())
     }
 
     fn serialize_state(c: &Circulation) -> Vec<u8> {

@@ -450,6 +450,27 @@ impl FmuModel for HeartFmu {
         self.dp = s.dp;
     }
 
+    /// A state of another run (a checkpoint `cosim run --from` starts from) must have this
+    /// heart's chambers: a 3D LV of the same number of unknowns (same mesh), or none.
+    fn check_state(&self, s: &State) -> Result<(), String> {
+        let here = self.heart.as_ref().map(|h| &h.state);
+        let (Some(a), Some(b)) = (here, &s.heart) else {
+            return match (here.is_some(), s.heart.is_some()) {
+                (false, true) => Err("heart state given before the heart is initialized".into()),
+                _ => Ok(()),
+            };
+        };
+        let dofs = |st: &HeartState| st.solid.as_ref().map(|x| x.u.len());
+        match (dofs(a), dofs(b)) {
+            (x, y) if x == y => Ok(()),
+            (Some(x), Some(y)) => Err(format!(
+                "the state's 3D LV has {y} displacement unknowns, this heart's has {x}: a different mesh"
+            )),
+            (Some(_), None) => Err("the state has a lumped LV, this heart's LV is 3D".into()),
+            (None, _) => Err("the state has a 3D LV, this heart's LV is lumped".into()),
+        }
+    }
+
     fn serialize_state(s: &State) -> Vec<u8> {
         let mut out = Vec::new();
         fmi2::bytes::put_f64s(&mut out, &s.p);

@@ -186,7 +186,7 @@ pub struct StepReport {
 }
 
 /// The tries of one accepted (sub)step: the residual vector (mL) of each try.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct StepTrace {
     pub t: f64,
     pub h: f64,
@@ -277,7 +277,7 @@ impl fmt::Display for Diagnosis {
 }
 
 /// Unit block of the Jacobian with its bookkeeping.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Block {
     /// Directional derivatives in use (Auto resolves to this or to FD after the first check).
     exact: bool,
@@ -291,10 +291,12 @@ struct Block {
     fallbacks: usize,
 }
 
-/// The coupling state carried between steps.
-#[derive(Debug, Clone)]
+/// The coupling state carried between steps. It serializes (serde) for the checkpoints of
+/// `crate::checkpoint`, every field but the options, which come from the scene.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Coupler {
     n: usize,
+    #[serde(skip)]
     pub opts: CouplingOptions,
     /// Accepted (t, p) history, newest last (at most 3 entries).
     hist: Vec<(f64, Vec<f64>)>,
@@ -304,6 +306,7 @@ pub struct Coupler {
     /// The last accepted steps (for diagnoses).
     trace: std::collections::VecDeque<StepTrace>,
     /// Oscillation detector over the accepted inputs, with the inputs' labels, t0 and the cycle.
+    #[serde(default, with = "crate::checkpoint::monitor_serde")]
     monitor: Option<(
         crate::safeguards::OscillationMonitor,
         Vec<String>,

@@ -464,6 +464,15 @@ impl Instance {
             && self.binding.fmi2SetFMUstate.is_some()
     }
 
+    /// Whether the state can be saved to bytes and back (the checkpoints of `crate::checkpoint`).
+    pub fn can_serialize_state(&self) -> bool {
+        self.can_get_and_set_state()
+            && self.fmu.caps().can_serialize_state
+            && self.binding.fmi2SerializedFMUstateSize.is_some()
+            && self.binding.fmi2SerializeFMUstate.is_some()
+            && self.binding.fmi2DeSerializeFMUstate.is_some()
+    }
+
     /// fmi2SetRealInputDerivatives for order-1 derivatives.
     pub fn set_input_slopes(&mut self, vrs: &[u32], slopes: &[f64]) -> Result<(), UnitError> {
         let orders = vec![1i32; vrs.len()];

@@ -11,8 +11,9 @@
 //! - [`run`]: `cosim run`. [`report`]: `cosim report`. [`convergence`]: `cosim convergence`.
 //!   [`package`]: `cosim package`. [`study`]: `cosim study` (many runs, summary, Slurm).
 //!   [`results`]: the results-folder files that `run` writes and `report` reads.
-//!   [`signals`]: Ctrl-C and SIGTERM.
+//!   [`signals`]: Ctrl-C and SIGTERM. [`checkpoint`]: saved run states (`--resume`, `--from`).
 
+pub mod checkpoint;
 pub mod convergence;
 pub mod coupling;
 pub mod fmi2_sys;

@@ -39,6 +39,15 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Continue the killed or interrupted run in DIR from its checkpoint (DIR/checkpoint.bin),
+        /// with the scene and options it was started with; a run that ended is left alone.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["scene", "out", "step", "tol", "beats", "set", "from"])]
+        resume: Option<PathBuf>,
+        /// Start from the state another run saved (its folder or checkpoint.bin; the end of its
+        /// last beat, e.g. its limit cycle) instead of the scene's initial state. The FMUs and the
+        /// mesh must be the same; parameters may differ.
+        #[arg(long, value_name = "DIR")]
+        from: Option<PathBuf>,
     },
     /// Regenerate report.md and the plots of a results folder.
     Report { dir: PathBuf },
@@ -164,27 +173,44 @@ fn real_main() -> Result<ExitCode, String> {
             beats,
             set,
             quiet,
+            resume,
+            from,
         } => {
-            let scene = scene.unwrap_or_else(|| PathBuf::from(DEFAULT_SCENE));
-            let s = LoadedScene::load(&scene)?;
-            package_missing_fmus(&s)?;
-            let set = set
-                .iter()
-                .map(|x| run::parse_set(x))
-                .collect::<Result<Vec<_>, _>>()?;
-            let opts = run::RunOptions {
-                out,
-                step,
-                tolerance: tol,
-                beats,
-                progress: !quiet,
-                set,
-                ..Default::default()
+            let (r, scene_path) = if let Some(dir) = resume {
+                match run::resume(&dir, !quiet)? {
+                    run::Resumed::Complete { t, steps } => {
+                        println!(
+                            "{}: the run ended at t = {} s ({steps} steps); nothing to resume",
+                            dir.display(),
+                            report::tidy_time(t),
+                        );
+                        return Ok(ExitCode::SUCCESS);
+                    }
+                    run::Resumed::Ran(r) => (*r, dir),
+                }
+            } else {
+                let scene = scene.unwrap_or_else(|| PathBuf::from(DEFAULT_SCENE));
+                let s = LoadedScene::load(&scene)?;
+                package_missing_fmus(&s)?;
+                let set = set
+                    .iter()
+                    .map(|x| run::parse_set(x))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let opts = run::RunOptions {
+                    out,
+                    step,
+                    tolerance: tol,
+                    beats,
+                    progress: !quiet,
+                    set,
+                    from,
+                    ..Default::default()
+                };
+                (run::run_scene(&s, &opts)?, s.path)
             };
-            let r = run::run_scene(&s, &opts)?;
             println!(
                 "{}: {} steps to t = {} s in {:.3} s wall; mean {:.2} tries/step, max residual {:.2e} mL; results in {}",
-                s.path.display(),
+                scene_path.display(),
                 r.steps,
                 report::tidy_time(r.t_end),
                 r.wall_s,
@@ -195,8 +221,12 @@ fn real_main() -> Result<ExitCode, String> {
             if let Some((n, t)) = &r.terminated {
                 println!("{n} ended the run at t = {t} s");
             }
-            if let Some(t) = r.limit_cycle_at {
-                println!("limit cycle reached at t = {t} s");
+            match (r.limit_cycle_at, r.limit_cycle_beat) {
+                (Some(t), Some(b)) => {
+                    println!("limit cycle reached at the end of beat {b} (t = {t} s)")
+                }
+                (Some(t), None) => println!("limit cycle reached at t = {t} s"),
+                _ => {}
             }
             if let Some(d) = &r.stopped {
                 eprintln!("stopped: {d} (see {}/diagnosis.txt)", r.out_dir.display());

@@ -117,6 +117,8 @@ pub struct CsvFile {
     path: PathBuf,
     file: std::fs::File,
     buf: Vec<u8>,
+    /// Bytes handed to the kernel so far (the file's length after a flush).
+    written: u64,
 }
 
 impl CsvFile {
@@ -127,10 +129,40 @@ impl CsvFile {
             path: path.to_path_buf(),
             file,
             buf: Vec::new(),
+            written: 0,
         };
         f.line(header);
         f.flush()?;
         Ok(f)
+    }
+
+    /// Reopen a file of a resumed run: cut it to its first `len` bytes (the length at the
+    /// checkpoint, `crate::checkpoint`) and append after them.
+    pub fn reopen(path: &Path, len: u64) -> Result<Self, String> {
+        let err = |e: std::io::Error| format!("{}: {e}", path.display());
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(err)?;
+        let have = file.metadata().map_err(err)?.len();
+        if have < len {
+            return Err(format!(
+                "{}: {have} bytes, shorter than the {len} bytes at the checkpoint",
+                path.display()
+            ));
+        }
+        file.set_len(len).map_err(err)?;
+        Ok(CsvFile {
+            path: path.to_path_buf(),
+            file,
+            buf: Vec::new(),
+            written: len,
+        })
+    }
+
+    /// Bytes on disk after the last flush.
+    pub fn written(&self) -> u64 {
+        self.written
     }
 
     /// Queue one whole line (without the newline).
@@ -164,6 +196,9 @@ impl CsvFile {
             let _g = crate::signals::write_guard();
             self.file.write_all(&self.buf)
         };
+        if r.is_ok() {
+            self.written += self.buf.len() as u64;
+        }
         self.buf.clear();
         r.map_err(|e| format!("writing {}: {e}", self.path.display()))
     }

@@ -21,7 +21,7 @@
 //! amplitude above `floor_active`) during those beats.
 
 /// Thresholds of the oscillation detector (in the inputs' unit, mmHg).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct OscillationOptions {
     pub window: usize,
     pub floor: f64,
@@ -63,7 +63,7 @@ pub struct Oscillation {
     pub beat_amplitudes: Vec<f64>,
 }
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 struct Track {
     /// last three accepted values and times
     p: Vec<(f64, f64)>,
@@ -76,8 +76,8 @@ struct Track {
     beats: Vec<f64>,
 }
 
-/// Streaming detector over the accepted steps of a run.
-#[derive(Debug, Clone)]
+/// Streaming detector over the accepted steps of a run (serializes for `crate::checkpoint`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct OscillationMonitor {
     pub opts: OscillationOptions,
     tracks: Vec<Track>,
@@ -225,8 +225,8 @@ impl Oscillation {
     }
 }
 
-/// The limit-cycle criterion over consecutive beat ends.
-#[derive(Debug, Clone)]
+/// The limit-cycle criterion over consecutive beat ends (serializes for `crate::checkpoint`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct LimitCycle {
     pub consecutive: usize,
     t0: f64,

@@ -12,7 +12,8 @@
 //! step = 0.001              # communication step, s
 //! beats = 10                # or end_time = 12.0 (s)
 //! cycle_length = 1.2        # s, for beats and the per-beat report
-//! stop_at_limit_cycle = false
+//! stop_at_limit_cycle = false  # stop at the end of the beat that reaches the limit cycle
+//! # start_from = "../results/control"  # start from that run's saved beat-end state
 //!
 //! [[fmu]]
 //! name = "heart"
@@ -66,6 +67,9 @@ pub struct RunSection {
     pub limit_cycle_variable: Option<String>,
     /// Passed to fmi2SetupExperiment as the FMUs' relative tolerance, if given.
     pub fmu_tolerance: Option<f64>,
+    /// A results folder (relative to the scene file) whose saved beat-end state the run starts
+    /// from, e.g. a control run's limit cycle (`crate::checkpoint`; `cosim run --from`).
+    pub start_from: Option<String>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

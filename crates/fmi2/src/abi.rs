@@ -907,7 +907,9 @@ pub unsafe fn deserialize_fmu_state<M: FmuModel>(
                 return FMI2_ERROR;
             }
             let b = std::slice::from_raw_parts(buf as *const u8, size);
-            match deserialize::<M>(b) {
+            let checked = deserialize::<M>(b)
+                .and_then(|snap| inst.model.check_state(&snap.model).map(|_| snap));
+            match checked {
                 Ok(snap) => {
                     if !(*s).is_null() {
                         drop(Box::from_raw(*s as *mut Snapshot<M::State>));

@@ -229,6 +229,12 @@ pub trait FmuModel: Sized + 'static {
     fn restore_state(&mut self, state: &Self::State);
     fn serialize_state(state: &Self::State) -> Vec<u8>;
     fn deserialize_state(bytes: &[u8]) -> Result<Self::State, String>;
+    /// Whether a deserialized `state` (possibly of another run, e.g. a checkpoint another scene
+    /// starts from) fits this instance, e.g. has the dimensions of its mesh.
+    /// fmi2DeSerializeFMUstate fails with this message otherwise, so no unfit state is ever set.
+    fn check_state(&self, _state: &Self::State) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// Little-endian byte writer/reader for hand-rolled, pointer-free state serialization: the one

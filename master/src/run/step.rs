@@ -10,9 +10,11 @@
 //! last accepted state, so what was recorded stays consistent), or after a whole step when
 //! SIGINT/SIGTERM asked for a stop (`crate::signals`).
 
+use crate::checkpoint::{Checkpoint, Counters, FmuRecord, MasterState, RunRecord};
 use crate::coupling::{Coupler, Diagnosis, StepStatus, Unit};
 use crate::model_description::VarType;
 use crate::scene::LoadedScene;
+use std::path::PathBuf;
 use std::time::Instant;
 
 use super::load::{Member, read_value, unit_err};
@@ -45,6 +47,16 @@ pub(super) fn limit_variable(
     Ok(found)
 }
 
+/// How a run starts.
+pub(super) enum Start<'c> {
+    /// From the scene's initial state.
+    Fresh,
+    /// Continue this run from its own checkpoint (`cosim run --resume`).
+    Resume(&'c Checkpoint),
+    /// A new run from another run's saved state (`--from DIR`, `run.start_from`).
+    From(&'c Checkpoint, PathBuf),
+}
+
 /// The running state of a scene between communication steps.
 pub(super) struct Stepper<'s> {
     scene: &'s LoadedScene,
@@ -59,10 +71,31 @@ pub(super) struct Stepper<'s> {
     summary: RunSummary,
     /// Sum of the tries of all accepted substeps (for the mean).
     it_sum: usize,
+    /// The first communication step to take (> 0 on a resumed run).
+    k0: usize,
+    /// What the checkpoints record of this run; None: some FMU cannot serialize its state.
+    record: Option<RunRecord>,
+    fmus: Vec<FmuRecord>,
+    /// Wall time of the run before a resume (s), and when this process started stepping.
+    wall_before: f64,
+    started: Instant,
+}
+
+/// The FMUs of a run as a checkpoint names them.
+pub(super) fn fmu_records(members: &[Member]) -> Vec<FmuRecord> {
+    members
+        .iter()
+        .map(|m| FmuRecord {
+            name: m.name.clone(),
+            guid: m.inst.md().guid.clone(),
+            model: m.inst.md().model_name.clone(),
+        })
+        .collect()
 }
 
 impl<'s> Stepper<'s> {
-    /// Set up the coupler at t0 and record the initial row.
+    /// Set up the coupler at t0 (or restore the checkpoint) and record the initial row.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         scene: &'s LoadedScene,
         plan: &'s Plan,
@@ -71,26 +104,73 @@ impl<'s> Stepper<'s> {
         v_heart0: &[f64],
         limit_var: Option<(usize, u32, VarType)>,
         mut rec: Recorder,
+        start: &Start,
+        record: RunRecord,
     ) -> Result<Self, String> {
         let mut notes = Vec::new();
-        let coupler = match &pairing {
-            Some(pr) => {
+        let fmus = fmu_records(&members);
+        let cycle = scene.scene.run.cycle_length;
+        let ck = match start {
+            Start::Fresh => None,
+            Start::Resume(ck) => Some((*ck, None)),
+            Start::From(ck, dir) => Some((*ck, Some(dir))),
+        };
+        if let Some((ck, dir)) = ck {
+            let src = crate::checkpoint::path_in(dir.map_or(&plan.out_dir, |d| d));
+            for m in members.iter_mut() {
+                let st = ck
+                    .state_of(&m.name)
+                    .ok_or_else(|| format!("{}: no state of FMU {}", src.display(), m.name))?;
+                m.inst.deserialize_state(st).map_err(|e| {
+                    format!(
+                        "{}: the state of FMU {} does not fit this scene's: {e}",
+                        src.display(),
+                        m.name
+                    )
+                })?;
+            }
+            if let Some(d) = dir {
+                notes.push(format!(
+                    "started from the state of {} at t = {} s",
+                    d.display(),
+                    crate::results::tidy_time(ck.master.t)
+                ));
+            }
+        }
+        let resume = match start {
+            Start::Resume(ck) => Some(*ck),
+            _ => None,
+        };
+        let coupler = match (&pairing, resume) {
+            (Some(pr), Some(ck)) => {
+                let mut c = ck.master.coupler.clone().ok_or_else(|| {
+                    format!(
+                        "{}: the checkpoint has no coupler state",
+                        plan.out_dir.display()
+                    )
+                })?;
+                c.opts = pr.opts.clone();
+                Some(c)
+            }
+            (Some(pr), None) => {
+                let p0 = match start {
+                    Start::From(ck, _) => ck.master.inputs.clone(),
+                    _ => pr.p0.clone(),
+                };
                 let (va, vb) = pr.views(&mut members);
-                let mut c = Coupler::new(
-                    pr.p0.len(),
-                    pr.opts.clone(),
-                    plan.t0,
-                    pr.p0.clone(),
-                    &va,
-                    &vb,
-                );
-                c.watch(pr.labels.clone(), plan.t0, scene.scene.run.cycle_length);
+                let mut c = Coupler::new(pr.p0.len(), pr.opts.clone(), plan.t0, p0, &va, &vb);
+                c.watch(pr.labels.clone(), plan.t0, cycle);
+                let mut v_a = v_heart0.to_vec();
                 let mut v_circ = vec![0.0; pr.p0.len()];
+                members[pr.ia]
+                    .inst
+                    .get_real(&pr.out_a, &mut v_a)
+                    .map_err(unit_err)?;
                 members[pr.ib]
                     .inst
                     .get_real(&pr.out_b, &mut v_circ)
                     .map_err(unit_err)?;
-                let r0 = v_heart0
+                let r0 = v_a
                     .iter()
                     .zip(&v_circ)
                     .map(|(a, b)| (a - b).abs())
@@ -100,41 +180,155 @@ impl<'s> Stepper<'s> {
                 ));
                 Some(c)
             }
-            None => None,
+            _ => None,
         };
-        rec.sample(&mut members, plan.t0, coupler.as_ref().map(|c| c.current()))?;
-        rec.flush()?;
-        Ok(Stepper {
+        let mut summary = RunSummary {
+            out_dir: plan.out_dir.clone(),
+            t_end: plan.t0,
+            steps: 0,
+            substeps: 0,
+            mean_iterations: 0.0,
+            max_residual: 0.0,
+            rollbacks: 0,
+            fd_steps: 0,
+            wall_s: 0.0,
+            stopped: None,
+            terminated: None,
+            limit_cycle_at: None,
+            limit_cycle_beat: None,
+            notes,
+            signal: None,
+        };
+        let mut limit_cycle = cycle.map(|c| crate::safeguards::LimitCycle::new(plan.t0, c));
+        let (mut it_sum, mut k0, mut wall_before) = (0, 0, 0.0);
+        match resume {
+            Some(ck) => {
+                let m = &ck.master;
+                let c = &m.counters;
+                summary.t_end = m.t;
+                summary.steps = c.steps;
+                summary.substeps = c.substeps;
+                summary.max_residual = c.max_residual;
+                summary.rollbacks = c.rollbacks;
+                summary.fd_steps = c.fd_steps;
+                summary.limit_cycle_at = c.limit_cycle_at;
+                summary.limit_cycle_beat = c.limit_cycle_beat;
+                summary.terminated = c.terminated.clone();
+                summary.notes = c.notes.clone();
+                summary.notes.push(format!(
+                    "resumed at t = {} s from the checkpoint of step {} ({})",
+                    crate::results::tidy_time(m.t),
+                    m.k,
+                    m.reason
+                ));
+                limit_cycle = m.limit_cycle.clone();
+                it_sum = c.it_sum;
+                k0 = m.k;
+                wall_before = c.wall_s;
+            }
+            None => {
+                rec.sample(&mut members, plan.t0, coupler.as_ref().map(|c| c.current()))?;
+                rec.flush()?;
+            }
+        }
+        let serializable = members.iter().all(|m| m.inst.can_serialize_state());
+        if !serializable {
+            let names: Vec<&str> = members
+                .iter()
+                .filter(|m| !m.inst.can_serialize_state())
+                .map(|m| m.name.as_str())
+                .collect();
+            summary.notes.push(format!(
+                "no checkpoints: {} cannot serialize its state (canSerializeFMUstate)",
+                names.join(", ")
+            ));
+        }
+        let mut s = Stepper {
             scene,
             plan,
             members,
             pairing,
             coupler,
             limit_var,
-            limit_cycle: scene
-                .scene
-                .run
-                .cycle_length
-                .map(|c| crate::safeguards::LimitCycle::new(plan.t0, c)),
+            limit_cycle,
             rec,
-            summary: RunSummary {
-                out_dir: plan.out_dir.clone(),
-                t_end: plan.t0,
-                steps: 0,
-                substeps: 0,
-                mean_iterations: 0.0,
-                max_residual: 0.0,
-                rollbacks: 0,
-                fd_steps: 0,
-                wall_s: 0.0,
-                stopped: None,
-                terminated: None,
-                limit_cycle_at: None,
-                notes,
-                signal: None,
-            },
-            it_sum: 0,
+            summary,
+            it_sum,
+            k0,
+            record: serializable.then_some(record),
+            fmus,
+            wall_before,
+            started: Instant::now(),
+        };
+        if resume.is_none() {
+            s.checkpoint("start", false)?;
+        }
+        Ok(s)
+    }
+
+    /// Whether t is the end of a beat (or the start time).
+    fn at_beat_end(&self, t: f64) -> bool {
+        self.scene.scene.run.cycle_length.is_some_and(|c| {
+            let b = (t - self.plan.t0) / c;
+            (b - b.round()).abs() < 1e-6
         })
+    }
+
+    /// Save the run's state to `checkpoint.bin` (`crate::checkpoint`); `complete`: the run ended
+    /// normally.
+    fn checkpoint(&mut self, reason: &str, complete: bool) -> Result<(), String> {
+        let Some(record) = self.record.clone() else {
+            return Ok(());
+        };
+        self.rec.flush()?;
+        let mut states = Vec::new();
+        for m in self.members.iter_mut() {
+            m.inst.save_state().map_err(unit_err)?;
+            states.push((m.name.clone(), m.inst.serialize_state().map_err(unit_err)?));
+        }
+        let s = &self.summary;
+        let (ts, cp) = self.rec.lengths();
+        let ck = Checkpoint {
+            master: MasterState {
+                format: crate::checkpoint::FORMAT,
+                run: record,
+                fmus: self.fmus.clone(),
+                labels: self
+                    .pairing
+                    .as_ref()
+                    .map(|p| p.labels.clone())
+                    .unwrap_or_default(),
+                k: s.steps,
+                t: s.t_end,
+                at_beat_end: self.at_beat_end(s.t_end),
+                complete,
+                reason: reason.into(),
+                counters: Counters {
+                    steps: s.steps,
+                    substeps: s.substeps,
+                    it_sum: self.it_sum,
+                    max_residual: s.max_residual,
+                    rollbacks: s.rollbacks,
+                    fd_steps: s.fd_steps,
+                    limit_cycle_at: s.limit_cycle_at,
+                    limit_cycle_beat: s.limit_cycle_beat,
+                    terminated: s.terminated.clone(),
+                    notes: s.notes.clone(),
+                    wall_s: self.wall_before + self.started.elapsed().as_secs_f64(),
+                },
+                limit_cycle: self.limit_cycle.clone(),
+                coupler: self.coupler.clone(),
+                inputs: self
+                    .coupler
+                    .as_ref()
+                    .map(|c| c.current().to_vec())
+                    .unwrap_or_default(),
+                timeseries_bytes: ts,
+                coupling_bytes: cp,
+            },
+            states,
+        };
+        ck.write(&self.plan.out_dir)
     }
 
     pub fn pairing(&self) -> Option<&Pairing> {
@@ -155,7 +349,8 @@ impl<'s> Stepper<'s> {
             pb
         });
         let cycle = self.scene.scene.run.cycle_length;
-        for k in 0..n_steps {
+        let mut ended = self.k0 >= n_steps;
+        for k in self.k0..n_steps {
             let go_on = self.step(k)?;
             if let Some(pb) = &bar
                 && (k % 50 == 0 || !go_on || k + 1 == n_steps)
@@ -168,12 +363,22 @@ impl<'s> Stepper<'s> {
                 pb.set_message(format!("{t:.3}{beat}"));
             }
             if !go_on {
+                ended = self.summary.stopped.is_none();
                 break;
             }
             if let Some(sig) = crate::signals::requested() {
                 self.interrupted(sig);
+                self.checkpoint("signal", false)?;
                 break;
             }
+            if k + 1 == n_steps {
+                ended = true;
+            } else if self.at_beat_end(self.summary.t_end) {
+                self.checkpoint("beat", false)?;
+            }
+        }
+        if ended {
+            self.checkpoint("end", true)?;
         }
         if let Some(pb) = bar {
             pb.finish_and_clear();
@@ -249,17 +454,19 @@ impl<'s> Stepper<'s> {
             // declared when the criterion held at consecutive beat ends without oscillation
             let declared = match &mut self.limit_cycle {
                 Some(lc) => lc.observe(t_done, v > 0.5, osc).map(|b| {
-                    format!(
+                    (Some(b), format!(
                         "limit cycle declared at the end of beat {b} (t = {t_done} s): the criterion held at {} consecutive beat ends with no oscillation active",
                         lc.consecutive
-                    )
+                    ))
                 }),
-                None => (v > 0.5).then(|| format!("limit cycle criterion true at t = {t_done} s")),
+                None => (v > 0.5)
+                    .then(|| (None, format!("limit cycle criterion true at t = {t_done} s"))),
             };
-            if let Some(note) = declared
+            if let Some((beat, note)) = declared
                 && self.summary.limit_cycle_at.is_none()
             {
                 self.summary.limit_cycle_at = Some(t_done);
+                self.summary.limit_cycle_beat = beat;
                 self.summary.notes.push(note);
                 lc_now = self.scene.scene.run.stop_at_limit_cycle;
             }
@@ -288,8 +495,6 @@ impl<'s> Stepper<'s> {
             ),
             ..Default::default()
         });
-        // Hook for the checkpoints of issue 15 (crate::checkpoint): a scene with checkpoints
-        // saves one here, so `cosim run --resume` continues from this step.
     }
 
     /// Close the run: flush, summary statistics and notes, terminate every FMU.
@@ -301,7 +506,7 @@ impl<'s> Stepper<'s> {
         } else {
             0.0
         };
-        s.wall_s = wall0.elapsed().as_secs_f64();
+        s.wall_s = self.wall_before + wall0.elapsed().as_secs_f64();
         if let (Some(c), Some(pr)) = (&self.coupler, &self.pairing) {
             s.notes.extend(c.notes.iter().cloned());
             for (i, side) in [(0, pr.ia), (1, pr.ib)] {

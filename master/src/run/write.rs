@@ -107,6 +107,19 @@ impl Recorder {
         })
     }
 
+    /// The files of a resumed run, cut to their lengths at the checkpoint.
+    pub fn reopen(out_dir: &Path, ts_len: u64, cp_len: u64) -> Result<Self, String> {
+        Ok(Recorder {
+            ts: CsvFile::reopen(&out_dir.join("timeseries.csv"), ts_len)?,
+            cp: CsvFile::reopen(&out_dir.join("coupling.csv"), cp_len)?,
+        })
+    }
+
+    /// Bytes of timeseries.csv and coupling.csv on disk (after a flush).
+    pub fn lengths(&self) -> (u64, u64) {
+        (self.ts.written(), self.cp.written())
+    }
+
     /// One timeseries row at time t: the coupled pressures, then every recorded variable.
     pub fn sample(
         &mut self,
