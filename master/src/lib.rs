@@ -9,7 +9,7 @@
 //! - [`scene`]: scene files.
 //! - [`coupling`]: the coupling algorithm, against a small trait (unit-tested with mock units).
 //! - [`run`]: `cosim run`. [`report`]: `cosim report`. [`convergence`]: `cosim convergence`.
-//!   [`package`]: `cosim package`. [`study`]: `cosim study` (many runs, summary, Slurm).
+//!   [`package`]: `cosim package`. [`plot`]: the line plots of reports and studies. [`study`]: `cosim study` (many runs, summary, Slurm).
 //!   [`results`]: the results-folder files that `run` writes and `report` reads.
 //!   [`signals`]: Ctrl-C and SIGTERM. [`checkpoint`]: saved run states (`--resume`, `--from`).
 
@@ -20,6 +20,7 @@ pub mod fmi2_sys;
 pub mod fmu;
 pub mod model_description;
 pub mod package;
+pub mod plot;
 pub mod report;
 pub mod results;
 pub mod run;

@@ -16,9 +16,11 @@
 //!   SV_A = V_A(t_s) - min V_A,     EF_A = SV_A / V_A(t_s)
 //! ```
 
+pub use crate::plot::tick_label;
+use crate::plot::{self, Panel, Series};
 use crate::results::write_atomic;
 pub use crate::results::{Meta, Table, tidy_time};
-use plotters::prelude::*;
+use plotters::style::RGBColor;
 use serde::Serialize;
 use std::path::Path;
 
@@ -287,61 +289,14 @@ pub fn write_report(dir: &Path) -> Result<(), String> {
     write_atomic(&dir.join("report.md"), md.as_bytes())
 }
 
-const COLORS: [RGBColor; 4] = [
-    RGBColor(200, 30, 30),
-    RGBColor(30, 60, 200),
-    RGBColor(230, 120, 20),
-    RGBColor(20, 150, 60),
-];
-
-fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = v
-        .filter(|x| x.is_finite())
-        .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    if lo > hi {
-        return (0.0, 1.0);
-    }
-    let pad = 0.05 * (hi - lo).max(1e-9);
-    (lo - pad, hi + pad)
+/// The colour of series k, faded towards white by `fade` (0: full colour).
+fn faded(k: usize, fade: f64) -> RGBColor {
+    let RGBColor(r, g, b) = plot::color(k);
+    let f = |c: u8| (c as f64 + (255.0 - c as f64) * fade).round() as u8;
+    RGBColor(f(r), f(g), f(b))
 }
 
-/// An axis tick as a person writes it: at most 3 significant digits, no floating-point noise
-/// (0.30000000000000004 -> "0.3", 9.99999999999e-5 -> "1e-4", 1500 -> "1500", 2.5e-7 -> "2.5e-7").
-pub fn tick_label(x: f64) -> String {
-    if !x.is_finite() {
-        return format!("{x}");
-    }
-    if x == 0.0 {
-        return "0".into();
-    }
-    let trim = |s: String| -> String {
-        if s.contains('.') {
-            s.trim_end_matches('0').trim_end_matches('.').to_string()
-        } else {
-            s
-        }
-    };
-    let mut e = x.abs().log10().floor() as i32;
-    let mut m = x / 10f64.powi(e);
-    // Round the mantissa to 3 digits; 9.995 rounds up into the next decade.
-    m = (m * 100.0).round() / 100.0;
-    if m.abs() >= 10.0 {
-        m /= 10.0;
-        e += 1;
-    }
-    if (-3..=5).contains(&e) {
-        let v = m * 10f64.powi(e);
-        trim(format!("{v:.*}", (2 - e).max(0) as usize))
-    } else {
-        format!("{}e{e}", trim(format!("{m:.2}")))
-    }
-}
-
-fn perr<E: std::fmt::Display>(e: E) -> String {
-    format!("plot: {e}")
-}
-
-/// Time traces of (label, x, y) series into one PNG.
+/// Time traces of (label, y) series into one PNG.
 fn traces(
     path: &Path,
     title: &str,
@@ -349,40 +304,23 @@ fn traces(
     t: &[f64],
     series: &[(String, &[f64])],
 ) -> Result<(), String> {
-    let root = BitMapBackend::new(path, (1000, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr)?;
-    let (x0, x1) = range(t.iter().copied());
-    let (y0, y1) = range(series.iter().flat_map(|s| s.1.iter().copied()));
-    let mut ch = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(perr)?;
-    ch.configure_mesh()
-        .x_desc("t (s)")
-        .y_desc(ylabel)
-        .x_label_formatter(&|x| tick_label(*x))
-        .y_label_formatter(&|y| tick_label(*y))
-        .draw()
-        .map_err(perr)?;
-    for (k, (name, y)) in series.iter().enumerate() {
-        let c = COLORS[k % 4];
-        ch.draw_series(LineSeries::new(
-            t.iter().copied().zip(y.iter().copied()),
-            c.stroke_width(2),
-        ))
-        .map_err(perr)?
-        .label(name.as_str())
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-    }
-    ch.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(perr)?;
-    root.present().map_err(perr)
+    let panel = Panel {
+        title: title.into(),
+        x_label: "t (s)".into(),
+        y_label: ylabel.into(),
+        series: series
+            .iter()
+            .enumerate()
+            .map(|(k, (name, y))| {
+                Series::line(
+                    name,
+                    t.iter().copied().zip(y.iter().copied()).collect(),
+                    plot::color(k),
+                )
+            })
+            .collect(),
+    };
+    plot::draw(path, (1, 1), (1000, 500), &[panel])
 }
 
 fn plot_folder(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
@@ -410,47 +348,38 @@ fn plot_folder(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
         &vs,
     )?;
     // PV loops: one panel per chamber, all beats thin, the last full beat bold.
-    let pv_path = dir.join("pv_loops.png");
-    let root = BitMapBackend::new(&pv_path, (1000, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr)?;
-    let panels = root.split_evenly((2, 2));
     let last_start = meta.cycle_length.map(|c| {
         let nb = ((meta.end_time - meta.start_time) / c + 1e-9).floor();
         meta.start_time + (nb - 1.0).max(0.0) * c
     });
+    let mut panels = Vec::new();
     for (k, ((c, p), (_, v))) in ps.iter().zip(&vs).enumerate().take(4) {
-        let (x0, x1) = range(v.iter().copied());
-        let (y0, y1) = range(p.iter().copied());
-        let mut ch = ChartBuilder::on(&panels[k])
-            .caption(format!("{c} PV loop"), ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(45)
-            .y_label_area_size(70)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(perr)?;
-        ch.configure_mesh()
-            .x_desc("V (mL)")
-            .y_desc("p (mmHg)")
-            .x_label_formatter(&|x| tick_label(*x))
-            .y_label_formatter(&|y| tick_label(*y))
-            .draw()
-            .map_err(perr)?;
-        let col = COLORS[k % 4];
-        ch.draw_series(LineSeries::new(
-            v.iter().copied().zip(p.iter().copied()),
-            col.mix(0.3).stroke_width(1),
-        ))
-        .map_err(perr)?;
+        let mut all = Series::line(
+            c,
+            v.iter().copied().zip(p.iter().copied()).collect(),
+            faded(k, 0.7),
+        );
+        all.label = None;
+        all.width = 1;
+        let mut series = vec![all];
         if let (Some(ls), Some(cl)) = (last_start, meta.cycle_length) {
             let pts: Vec<(f64, f64)> = (0..t.len())
                 .filter(|&i| t[i] >= ls - 1e-9 && t[i] <= ls + cl + 1e-9)
                 .map(|i| (v[i], p[i]))
                 .collect();
-            ch.draw_series(LineSeries::new(pts, col.stroke_width(3)))
-                .map_err(perr)?;
+            let mut last = Series::line(c, pts, plot::color(k));
+            last.label = None;
+            last.width = 3;
+            series.push(last);
         }
+        panels.push(Panel {
+            title: format!("{c} PV loop"),
+            x_label: "V (mL)".into(),
+            y_label: "p (mmHg)".into(),
+            series,
+        });
     }
-    root.present().map_err(perr)
+    plot::draw(&dir.join("pv_loops.png"), (2, 2), (500, 400), &panels)
 }
 
 /// Uncoupled runs: every recorded column against time, one panel each (at most 8).
@@ -465,66 +394,41 @@ fn plot_outputs(dir: &Path, meta: &Meta, ts: &Table) -> Result<(), String> {
     if names.is_empty() {
         return Ok(());
     }
-    let out_path = dir.join("outputs.png");
-    let root = BitMapBackend::new(&out_path, (1000, 260 * names.len() as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr)?;
-    let panels = root.split_evenly((names.len(), 1));
-    for (k, n) in names.iter().enumerate() {
-        let y = ts.col(n).expect("header name");
-        let (x0, x1) = range(t.iter().copied());
-        let (y0, y1) = range(y.iter().copied());
-        let mut ch = ChartBuilder::on(&panels[k])
-            .caption(n.as_str(), ("sans-serif", 16))
-            .margin(10)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(perr)?;
-        let unit = meta
-            .units
-            .get(n.as_str())
-            .map(String::as_str)
-            .unwrap_or("1");
-        ch.configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(format!("{} ({unit})", n.rsplit('.').next().unwrap_or(n)))
-            .x_label_formatter(&|x| tick_label(*x))
-            .y_label_formatter(&|y| tick_label(*y))
-            .draw()
-            .map_err(perr)?;
-        ch.draw_series(LineSeries::new(
-            t.iter().copied().zip(y.iter().copied()),
-            COLORS[k % 4].stroke_width(2),
-        ))
-        .map_err(perr)?;
-    }
-    root.present().map_err(perr)
+    let panels: Vec<Panel> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            let y = ts.col(n).expect("header name");
+            let unit = meta
+                .units
+                .get(n.as_str())
+                .map(String::as_str)
+                .unwrap_or("1");
+            let mut s = Series::line(
+                n,
+                t.iter().copied().zip(y.iter().copied()).collect(),
+                plot::color(k),
+            );
+            s.label = None;
+            Panel {
+                title: n.to_string(),
+                x_label: "t (s)".into(),
+                y_label: format!("{} ({unit})", n.rsplit('.').next().unwrap_or(n)),
+                series: vec![s],
+            }
+        })
+        .collect();
+    plot::draw(
+        &dir.join("outputs.png"),
+        (names.len(), 1),
+        (1000, 260),
+        &panels,
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The tick labels the issue quotes, and the usual ones, as a person writes them.
-    #[test]
-    fn tick_labels_are_round() {
-        for (x, want) in [
-            (0.30000000000000004, "0.3"),
-            (9.99999999999e-5, "1e-4"),
-            (1e-7, "1e-7"),
-            (2.5e-7, "2.5e-7"),
-            (0.001, "0.001"),
-            (120.0, "120"),
-            (-35.5, "-35.5"),
-            (1500.0, "1500"),
-            (0.0, "0"),
-            (1.2345678, "1.23"),
-            (3e6, "3e6"),
-            (0.09999999999999999, "0.1"),
-        ] {
-            assert_eq!(tick_label(x), want, "tick of {x}");
-        }
-    }
 
     /// A synthetic beat with known extremes: V = 100 - 50 sin^2(pi t / T) has EDV 100, ESV 50,
     /// EF 50 %; an atrial trace V = 60 - 20 sin(pi t / 0.2) on [0, 0.2] has its minimum 40 at 0.1 s.

@@ -584,7 +584,9 @@ impl Study {
         for c in &self.cases {
             let state = match case_state(out, c) {
                 CaseState::Done => "finished",
+                CaseState::Failed(_) => "failed, to rerun",
                 CaseState::Changed => "changed since it ran",
+                CaseState::Pending if resumable(out, c).is_some() => "to continue",
                 CaseState::Pending => "to run",
             };
             s += &format!("  {} ({state}, {:.3} beats", c.name, c.beats);
@@ -661,7 +663,9 @@ pub fn case_dir(out: &Path, name: &str) -> PathBuf {
 /// Completion marker of a case (`done.toml`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Done {
-    /// "ok", or "stopped" (the coupling stopped with a diagnosis; results up to it are kept).
+    /// "ok", or "stopped" (the run exited 2: the coupling or its oscillation detector stopped it
+    /// with a diagnosis; results up to it are kept, and the case counts as failed: a resumed
+    /// study reruns it).
     pub status: String,
     pub exit_code: i32,
     pub wall_s: f64,
@@ -694,9 +698,12 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> Result<(), String> {
 pub enum CaseState {
     /// Finished with these inputs: never recomputed.
     Done,
+    /// Ended with this status other than "ok" (e.g. "stopped"): rerun on `--resume`.
+    Failed(String),
     /// Finished, but the study file changed the case since: recomputed.
     Changed,
-    /// Not finished (never started, or killed): (re)started.
+    /// Not finished (never started, or killed): continued from its last checkpoint when it has
+    /// one with these inputs (`cosim run --resume`), else started.
     Pending,
 }
 
@@ -707,17 +714,46 @@ fn inputs_text(c: &CasePlan) -> String {
 
 pub fn case_state(out: &Path, c: &CasePlan) -> CaseState {
     let d = case_dir(out, &c.name);
-    if Done::read(&d).is_none() {
+    let Some(done) = Done::read(&d) else {
         return CaseState::Pending;
-    }
+    };
     match std::fs::read_to_string(d.join("inputs.toml")) {
-        Ok(t) if t == inputs_text(c) => CaseState::Done,
+        Ok(t) if t == inputs_text(c) && done.status == "ok" => CaseState::Done,
+        Ok(t) if t == inputs_text(c) => CaseState::Failed(done.status),
         _ => CaseState::Changed,
     }
 }
 
-/// Write a case's folder (scene and inputs) afresh, removing any earlier partial results.
+/// The results folder of an unfinished case that can continue from its checkpoint: same inputs,
+/// a readable checkpoint (`cosim run --resume`).
+fn resumable(out: &Path, c: &CasePlan) -> Option<PathBuf> {
+    let d = case_dir(out, &c.name);
+    if Done::read(&d).is_some() {
+        return None;
+    }
+    let same = std::fs::read_to_string(d.join("inputs.toml")).is_ok_and(|t| t == inputs_text(c));
+    let run = d.join("run");
+    (same && crate::checkpoint::Checkpoint::read(&run).is_ok()).then_some(run)
+}
+
+/// The run folder whose saved state a case starts from (`start_from`): the named case's, when it
+/// finished "ok" with a final checkpoint at the end of a beat (its limit cycle, or its last beat);
+/// otherwise the case starts from its scene's initial state.
+fn start_state(out: &Path, c: &CasePlan) -> Option<PathBuf> {
+    let src = c.start_from.as_ref()?;
+    let d = case_dir(out, src);
+    let ok = Done::read(&d).is_some_and(|done| done.status == "ok");
+    let run = d.join("run");
+    let ck = crate::checkpoint::Checkpoint::read(&run).ok()?;
+    (ok && ck.master.complete && ck.master.at_beat_end).then_some(run)
+}
+
+/// Write a case's folder (scene and inputs) afresh, removing any earlier partial results (a case
+/// that can continue from its checkpoint keeps them).
 fn prepare_case(out: &Path, c: &CasePlan) -> Result<PathBuf, String> {
+    if resumable(out, c).is_some() {
+        return Ok(case_dir(out, &c.name));
+    }
     let d = case_dir(out, &c.name);
     if d.exists() {
         std::fs::remove_dir_all(&d).map_err(|e| format!("{}: {e}", d.display()))?;
@@ -730,9 +766,18 @@ fn prepare_case(out: &Path, c: &CasePlan) -> Result<PathBuf, String> {
     Ok(d)
 }
 
-/// The `cosim run` arguments of a case.
+/// The `cosim run` arguments of a case: `--resume` of its results folder when it can continue
+/// from a checkpoint, else its scene and overrides (with `--from` the `start_from` case's state).
 fn run_args(out: &Path, c: &CasePlan) -> Vec<String> {
     let d = case_dir(out, &c.name);
+    if let Some(run) = resumable(out, c) {
+        return vec![
+            "run".into(),
+            "--resume".into(),
+            run.to_string_lossy().into_owned(),
+            "--quiet".into(),
+        ];
+    }
     let mut a = vec![
         "run".to_string(),
         d.join("scene.toml").to_string_lossy().into_owned(),
@@ -743,6 +788,10 @@ fn run_args(out: &Path, c: &CasePlan) -> Vec<String> {
     for s in &c.set {
         a.push("--set".into());
         a.push(s.clone());
+    }
+    if let Some(from) = start_state(out, c) {
+        a.push("--from".into());
+        a.push(from.to_string_lossy().into_owned());
     }
     a
 }
@@ -758,13 +807,19 @@ fn cosim_exe() -> Result<PathBuf, String> {
     std::env::current_exe().map_err(|e| format!("cannot find the cosim executable: {e}"))
 }
 
-/// Start `cosim run` for a case, output to `run.log`, `threads` worker threads.
-fn spawn_case(out: &Path, c: &CasePlan, threads: usize) -> Result<Child, String> {
+/// Start `cosim run` for a case, output to `run.log` (appended to when the case continues from
+/// its checkpoint), `threads` worker threads. Returns the child and its arguments.
+fn spawn_case(out: &Path, c: &CasePlan, threads: usize) -> Result<(Child, Vec<String>), String> {
+    let args = run_args(out, c);
     let d = prepare_case(out, c)?;
-    let log = std::fs::File::create(d.join("run.log")).map_err(|e| format!("{e}"))?;
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(d.join("run.log"))
+        .map_err(|e| format!("{}: {e}", d.join("run.log").display()))?;
     let log2 = log.try_clone().map_err(|e| format!("{e}"))?;
     let mut cmd = Command::new(cosim_exe()?);
-    cmd.args(run_args(out, c))
+    cmd.args(&args)
         .env("RAYON_NUM_THREADS", threads.to_string())
         .env("OMP_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
@@ -777,7 +832,7 @@ fn spawn_case(out: &Path, c: &CasePlan, threads: usize) -> Result<Child, String>
     // The running case's process id (to stop one case: kill $(cat DIR/cases/NAME/pid)).
     std::fs::write(d.join("pid"), format!("{}\n", child.id()))
         .map_err(|e| format!("{}: {e}", d.display()))?;
-    Ok(child)
+    Ok((child, args))
 }
 
 /// A case dies with the study that started it (however the study is killed), so that a resumed
@@ -804,14 +859,15 @@ fn die_with_parent(cmd: &mut Command) {
 #[cfg(not(target_os = "linux"))]
 fn die_with_parent(_cmd: &mut Command) {}
 
-/// Write the marker of a finished child (exit 0: ok, 2: stopped with a diagnosis); other exits
-/// leave the case unfinished. Returns the status.
+/// Write the marker of a finished child (exit 0: ok; 2: stopped with a diagnosis, which counts
+/// as failed); other exits leave the case unfinished. Returns the status.
 fn finish_case(
     out: &Path,
     c: &CasePlan,
     code: Option<i32>,
     wall_s: f64,
     host: &str,
+    args: Vec<String>,
 ) -> Result<Option<String>, String> {
     let status = match code {
         Some(0) => "ok",
@@ -824,7 +880,7 @@ fn finish_case(
         wall_s,
         finished_at: now_unix(),
         host: host.into(),
-        args: run_args(out, c),
+        args,
     };
     let t = toml::to_string(&done).map_err(|e| e.to_string())?;
     write_atomic(&case_dir(out, &c.name).join("done.toml"), t.as_bytes())?;
@@ -928,6 +984,17 @@ fn plan(study: &Study, out: &Path, resume: bool) -> Result<(Vec<usize>, Vec<Stri
     for (i, c) in study.cases.iter().enumerate() {
         match case_state(out, c) {
             CaseState::Done => skipped.push(c.name.clone()),
+            CaseState::Failed(st) => {
+                eprintln!("case {}: {st} when it last ran (failed); rerunning", c.name);
+                todo.push(i);
+            }
+            CaseState::Pending if resumable(out, c).is_some() => {
+                eprintln!(
+                    "case {}: unfinished; continuing from its checkpoint",
+                    c.name
+                );
+                todo.push(i);
+            }
             CaseState::Changed => {
                 eprintln!(
                     "case {}: its inputs changed since it ran; recomputing",
@@ -993,6 +1060,7 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
     struct Running {
         i: usize,
         child: Child,
+        args: Vec<String>,
         t0: Instant,
         bar: Option<indicatif::ProgressBar>,
     }
@@ -1019,7 +1087,7 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
             }
             let i = queue.remove(k);
             let c = &study.cases[i];
-            let child = spawn_case(&out, c, threads)?;
+            let (child, args) = spawn_case(&out, c, threads)?;
             let bar = main.as_ref().map(|_| {
                 let pb = multi.add(indicatif::ProgressBar::new(
                     (c.beats * 100.0).round().max(1.0) as u64,
@@ -1037,6 +1105,7 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
             running.push(Running {
                 i,
                 child,
+                args,
                 t0: Instant::now(),
                 bar,
             });
@@ -1066,7 +1135,7 @@ pub fn run_local(study: &Study, opts: &StudyOptions) -> Result<StudyOutcome, Str
                         pb.finish_and_clear();
                         multi.remove(&pb);
                     }
-                    let status = finish_case(&out, c, st.code(), wall, "local")?;
+                    let status = finish_case(&out, c, st.code(), wall, "local", run.args)?;
                     match status {
                         Some(s) => {
                             say(&main, format!("case {}: {s} in {wall:.1} s", c.name));
@@ -1141,10 +1210,10 @@ pub fn run_one(study: &Study, out: &Path, name: &str, host: &str) -> Result<Stri
         .find_map(|v| std::env::var(v).ok()?.parse().ok())
         .unwrap_or_else(cores);
     let t0 = Instant::now();
-    let mut child = spawn_case(out, c, threads)?;
+    let (mut child, args) = spawn_case(out, c, threads)?;
     let st = child.wait().map_err(|e| format!("case {name}: {e}"))?;
     let wall = t0.elapsed().as_secs_f64();
-    match finish_case(out, c, st.code(), wall, host)? {
+    match finish_case(out, c, st.code(), wall, host, args)? {
         Some(s) => Ok(format!("{s} in {wall:.1} s")),
         None => Err(format!(
             "case {name} failed ({st}); see {}",
@@ -1234,13 +1303,26 @@ pub fn run_slurm(
             outcome.skipped.join(", ")
         );
     }
-    if !todo.is_empty() {
-        if todo.iter().any(|&i| study.cases[i].start_from.is_some()) {
-            eprintln!(
-                "note: start_from is not passed to Slurm tasks (the array runs every case from its scene's initial state)"
-            );
+    let sl = out.join("slurm");
+    // Waves: a case whose start_from case is also to run goes into a later job array, submitted
+    // when the earlier one has left the queue (so it starts from that case's saved state).
+    let mut remaining = todo.clone();
+    while !remaining.is_empty() {
+        let names_left: HashSet<&str> = remaining
+            .iter()
+            .map(|&i| study.cases[i].name.as_str())
+            .collect();
+        let (wave, later): (Vec<usize>, Vec<usize>) = remaining.iter().partition(|&&i| {
+            study.cases[i]
+                .start_from
+                .as_deref()
+                .is_none_or(|s| !names_left.contains(s))
+        });
+        remaining = later;
+        let todo = wave;
+        if todo.is_empty() {
+            break;
         }
-        let sl = out.join("slurm");
         std::fs::create_dir_all(&sl).map_err(|e| format!("{}: {e}", sl.display()))?;
         let names: Vec<&str> = todo.iter().map(|&i| study.cases[i].name.as_str()).collect();
         std::fs::write(sl.join("cases.txt"), names.join("\n") + "\n")
@@ -1312,6 +1394,8 @@ pub fn run_slurm(
             }
             std::thread::sleep(poll);
         }
+    }
+    {
         for &i in &todo {
             let c = &study.cases[i];
             match Done::read(&case_dir(&out, &c.name)) {
@@ -1323,7 +1407,7 @@ pub fn run_slurm(
                 }
                 None => {
                     eprintln!(
-                        "case {}: no completion marker after the Slurm job (see {}/{id}_*.out and {})",
+                        "case {}: no completion marker after the Slurm job (see {}/*.out and {})",
                         c.name,
                         sl.display(),
                         case_dir(&out, &c.name).join("run.log").display()
@@ -1594,19 +1678,24 @@ pub fn summary_rows(study: &Study, out: &Path) -> Vec<Row> {
             if let Some(cl) = d.meta.cycle_length {
                 let a0 = d.meta.atrial_systole_start;
                 let a1 = a0 + d.meta.atrial_systole_window.unwrap_or(cl / 3.0);
-                for (col, atr, ven) in [
+                for (cols, atr, ven) in [
                     (
-                        "AVPD_Mitral",
+                        AVPD_COLUMNS[1].1,
                         &mut r.avpd_mitral_atrial,
                         &mut r.avpd_mitral_ventricular,
                     ),
                     (
-                        "AVPD_Tricuspid",
+                        AVPD_COLUMNS[0].1,
                         &mut r.avpd_tricuspid_atrial,
                         &mut r.avpd_tricuspid_ventricular,
                     ),
                 ] {
-                    if let Some(tr) = d.beat_trace(&format!("{h}.{col}")) {
+                    // the first of the columns the heart reports that is not zero throughout
+                    let tr = cols.iter().find_map(|c| {
+                        d.beat_trace(&format!("{h}.{c}"))
+                            .filter(|tr| tr.1.iter().any(|x| *x != 0.0))
+                    });
+                    if let Some(tr) = tr {
                         *atr = extremes_in(&tr, a0, a1).1;
                         *ven = extremes_in(&tr, a1, cl).0;
                     }
@@ -1620,16 +1709,14 @@ pub fn summary_rows(study: &Study, out: &Path) -> Vec<Row> {
             if let Some((rp, rv)) = &xref
                 && study.file.report.xdiff_cases.contains(&c.name)
             {
-                let span = |tr: &(Vec<f64>, Vec<f64>)| {
-                    let (lo, hi) = extremes_in(tr, f64::MIN, f64::MAX);
-                    hi.zip(lo).map(|(a, b)| a - b).filter(|s| *s > 0.0)
+                let max_abs = |x: Option<Vec<(f64, f64)>>| {
+                    x.map(|v| v.iter().map(|p| p.1.abs()).fold(0.0, f64::max))
                 };
-                if let (Some(tp), Some(sp)) = (d.beat_trace("p_LA"), span(rp)) {
-                    r.xdiff_p_la = Some(max_dev(&tp, rp, sp));
-                }
-                if let (Some(tv), Some(sv)) = (d.beat_trace(&format!("{h}.V_LA")), span(rv)) {
-                    r.xdiff_v_la = Some(max_dev(&tv, rv, sv));
-                }
+                r.xdiff_p_la = max_abs(d.beat_trace("p_LA").and_then(|x| xdiff_trace(&x, rp)));
+                r.xdiff_v_la = max_abs(
+                    d.beat_trace(&format!("{h}.V_LA"))
+                        .and_then(|x| xdiff_trace(&x, rv)),
+                );
             }
         }
         rows.push(r);
@@ -1826,6 +1913,9 @@ pub fn write_summary(study: &Study, out: &Path) -> Result<(), String> {
                 md_cell(r.xdiff_v_la)
             );
         }
+        if plot_xdiff(study, out)? {
+            md += "\nx_diff over the last beat (the paper's figure):\n\n![x_diff of LA pressure and volume](scar_sensitivity.png)\n";
+        }
     }
     if plot_la_systole(study, out)? {
         md += "\n## LA volume in atrial systole (fig:LASystole)\n\n![LA volume in atrial systole](la_systole.png)\n";
@@ -1842,46 +1932,19 @@ pub fn write_summary(study: &Study, out: &Path) -> Result<(), String> {
     write_atomic(&out.join("summary.md"), md.as_bytes())
 }
 
+use crate::plot::{self, Panel, Series, color, perr, range, tick_label};
 use plotters::prelude::*;
-
-fn perr<E: std::fmt::Display>(e: E) -> String {
-    format!("plot: {e}")
-}
-
-const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
-
-fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = v
-        .filter(|x| x.is_finite())
-        .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    if lo > hi {
-        return (0.0, 1.0);
-    }
-    let pad = 0.05 * (hi - lo).max(1e-9);
-    (lo - pad, hi + pad)
-}
 
 /// fig:correlation: Delta EF against AT (blue squares) and IT (orange squares) with the fits.
 fn plot_correlation(path: &Path, regs: &[Regression]) -> Result<(), String> {
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
-    let (x0, x1) = span(
+    let (x0, x1) = range(
         regs.iter()
             .flat_map(|r| r.1.iter().map(|p| p.0))
             .chain([0.0]),
     );
-    let (y0, y1) = span(
+    let (y0, y1) = range(
         regs.iter()
             .flat_map(|r| r.1.iter().map(|p| p.1))
             .chain([0.0]),
@@ -1896,14 +1959,12 @@ fn plot_correlation(path: &Path, regs: &[Regression]) -> Result<(), String> {
     ch.configure_mesh()
         .x_desc("tissue (%)")
         .y_desc("Delta EF (pp)")
+        .x_label_formatter(&|x| tick_label(*x))
+        .y_label_formatter(&|y| tick_label(*y))
         .draw()
         .map_err(perr)?;
     for (name, pts, fit) in regs {
-        let col = if *name == "AT" {
-            PALETTE[0]
-        } else {
-            PALETTE[1]
-        };
+        let col = if *name == "AT" { color(0) } else { color(1) };
         let label = match fit {
             Some((_, _, r2)) => format!("{name} (R^2 = {r2:.3})"),
             None => name.to_string(),
@@ -1933,6 +1994,41 @@ fn plot_correlation(path: &Path, regs: &[Regression]) -> Result<(), String> {
     root.present().map_err(perr)
 }
 
+/// A case's line in a study plot: its colour is its place in the study; dashed lines (the right
+/// heart) stay out of the legend.
+fn case_line(study: &Study, case: &str, points: Vec<(f64, f64)>, dashed: bool) -> Series {
+    let k = study.cases.iter().position(|c| c.name == case).unwrap_or(0);
+    let mut s = Series::line(case, points, color(k));
+    if dashed {
+        s.dashed = true;
+        s.label = None;
+    }
+    s
+}
+
+fn panel(title: &str, x_label: &str, y_label: &str, series: Vec<Series>) -> Panel {
+    Panel {
+        title: title.into(),
+        x_label: x_label.into(),
+        y_label: y_label.into(),
+        series,
+    }
+}
+
+/// Draw the panels unless they are all empty; whether a file was written.
+fn draw_some(path: &Path, grid: (usize, usize), ps: &[Panel]) -> Result<bool, String> {
+    if ps.iter().all(|p| p.series.is_empty()) {
+        return Ok(false);
+    }
+    let cell = if ps.len() == 1 {
+        (900, 600)
+    } else {
+        (560, 420)
+    };
+    plot::draw(path, grid, cell, ps)?;
+    Ok(true)
+}
+
 /// fig:LASystole: LA volume from the stimulus to the end of the atrial-systole window, every case.
 fn plot_la_systole(study: &Study, out: &Path) -> Result<bool, String> {
     let mut series = Vec::new();
@@ -1953,47 +2049,21 @@ fn plot_la_systole(study: &Study, out: &Path) -> Result<bool, String> {
                 .map(|(t, v)| (1e3 * (t - a0), *v))
                 .collect();
             if pts.len() > 1 {
-                series.push((c.name.clone(), pts));
+                series.push(case_line(study, &c.name, pts, false));
             }
         }
     }
-    if series.is_empty() {
-        return Ok(false);
-    }
-    let path = out.join("la_systole.png");
-    let root = BitMapBackend::new(&path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr)?;
-    let (x0, x1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
-    let (y0, y1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
-    let mut ch = ChartBuilder::on(&root)
-        .caption("LA volume in atrial systole", ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(perr)?;
-    ch.configure_mesh()
-        .x_desc("time after the stimulus (ms)")
-        .y_desc("V_LA (mL)")
-        .draw()
-        .map_err(perr)?;
-    for (k, (n, pts)) in series.into_iter().enumerate() {
-        let col = PALETTE[k % PALETTE.len()];
-        ch.draw_series(LineSeries::new(pts, col.stroke_width(2)))
-            .map_err(perr)?
-            .label(n)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-    }
-    ch.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(perr)?;
-    root.present().map_err(perr)?;
-    Ok(true)
+    let p = panel(
+        "LA volume in atrial systole",
+        "time after the stimulus (ms)",
+        "V_LA (mL)",
+        series,
+    );
+    draw_some(&out.join("la_systole.png"), (1, 1), &[p])
 }
 
-/// Last-beat traces (time in the beat, value) of `col(heart)` for every case that has them.
+/// Last-beat traces (time in the beat, value) of `col(heart)` for every case that has them
+/// (a trace that is zero throughout, e.g. the AVPD of a lumped chamber, is left out).
 fn case_traces(
     study: &Study,
     out: &Path,
@@ -2004,78 +2074,18 @@ fn case_traces(
         let Some(d) = CaseData::load(&case_dir(out, &c.name).join("run")) else {
             continue;
         };
-        if let Some((t, y)) = d.beat_trace(&col(&d.heart())) {
+        if let Some((t, y)) = d.beat_trace(&col(&d.heart()))
+            && y.iter().any(|x| *x != 0.0)
+        {
             v.push((c.name.clone(), t.into_iter().zip(y).collect()));
         }
     }
     v
 }
 
-type Panel = (String, String, Vec<(String, Vec<(f64, f64)>, bool)>);
-
-/// Panels of (title, y label, [(case, points, dashed)]) side by side, one colour per case.
-fn panels(
-    path: &Path,
-    grid: (usize, usize),
-    xlabel: &str,
-    ps: &[Panel],
-    names: &[String],
-) -> Result<(), String> {
-    let root =
-        BitMapBackend::new(path, (560 * grid.1 as u32, 420 * grid.0 as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(perr)?;
-    let areas = root.split_evenly(grid);
-    for (area, (title, ylabel, series)) in areas.iter().zip(ps) {
-        let (x0, x1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.0)));
-        let (y0, y1) = span(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)));
-        let mut ch = ChartBuilder::on(area)
-            .caption(title.as_str(), ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(perr)?;
-        ch.configure_mesh()
-            .x_desc(xlabel)
-            .y_desc(ylabel.as_str())
-            .draw()
-            .map_err(perr)?;
-        for (case, pts, dashed) in series {
-            let k = names.iter().position(|n| n == case).unwrap_or(0);
-            let col = PALETTE[k % PALETTE.len()];
-            if *dashed {
-                ch.draw_series(DashedLineSeries::new(
-                    pts.iter().copied(),
-                    6,
-                    4,
-                    col.stroke_width(2),
-                ))
-                .map_err(perr)?;
-            } else {
-                let a = ch
-                    .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
-                    .map_err(perr)?;
-                a.label(case.as_str()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
-                });
-            }
-        }
-        ch.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(perr)?;
-    }
-    root.present().map_err(perr)
-}
-
-fn case_names(study: &Study) -> Vec<String> {
-    study.cases.iter().map(|c| c.name.clone()).collect()
-}
-
 /// fig:chambers: atrial and ventricular pressure and volume over the last beat, every case.
 fn plot_traces(study: &Study, out: &Path) -> Result<bool, String> {
-    let mut ps: Vec<Panel> = Vec::new();
+    let mut ps = Vec::new();
     for (title, ylabel, l, r, vol) in [
         ("Atrial pressure", "p (mmHg)", "LA", "RA", false),
         ("Ventricular pressure", "p (mmHg)", "LV", "RV", false),
@@ -2092,50 +2102,97 @@ fn plot_traces(study: &Study, out: &Path) -> Result<bool, String> {
                 }
             };
             for (n, pts) in case_traces(study, out, &col) {
-                series.push((n, pts, dashed));
+                series.push(case_line(study, &n, pts, dashed));
             }
         }
-        ps.push((title.into(), ylabel.into(), series));
+        ps.push(panel(title, "time in the beat (s)", ylabel, series));
     }
-    if ps.iter().all(|p| p.2.is_empty()) {
-        return Ok(false);
-    }
-    panels(
-        &out.join("chambers.png"),
-        (2, 2),
-        "time in the beat (s)",
-        &ps,
-        &case_names(study),
-    )?;
-    Ok(true)
+    draw_some(&out.join("chambers.png"), (2, 2), &ps)
 }
+
+/// The heart's AVPD outputs: the four-chamber heart's mitral and tricuspid AVPD, or a 3D LV's
+/// long-axis shortening `AVPD_LV` (apex towards the clamped base, the mitral AVPD's analogue).
+pub const AVPD_COLUMNS: [(&str, &[&str]); 2] = [
+    ("Tricuspid", &["AVPD_Tricuspid"]),
+    ("Mitral", &["AVPD_Mitral", "AVPD_LV"]),
+];
 
 /// fig:AVPD: tricuspid and mitral AVPD over the last beat (when the heart reports them).
 fn plot_avpd(study: &Study, out: &Path) -> Result<bool, String> {
-    let ps: Vec<Panel> = [
-        ("Tricuspid AVPD", "AVPD_Tricuspid"),
-        ("Mitral AVPD", "AVPD_Mitral"),
-    ]
-    .iter()
-    .map(|(title, c)| {
-        let s = case_traces(study, out, &|h| format!("{h}.{c}"))
-            .into_iter()
-            .map(|(n, p)| (n, p, false))
-            .collect();
-        (title.to_string(), "AVPD (mm)".to_string(), s)
-    })
-    .collect();
-    if ps.iter().all(|p| p.2.is_empty()) {
+    let ps: Vec<Panel> = AVPD_COLUMNS
+        .iter()
+        .map(|(valve, cols)| {
+            let mut series = Vec::new();
+            for c in *cols {
+                if series.is_empty() {
+                    series = case_traces(study, out, &|h| format!("{h}.{c}"))
+                        .into_iter()
+                        .map(|(n, p)| case_line(study, &n, p, false))
+                        .collect();
+                }
+            }
+            panel(
+                &format!("{valve} AVPD"),
+                "time in the beat (s)",
+                "AVPD (mm)",
+                series,
+            )
+        })
+        .collect();
+    draw_some(&out.join("avpd.png"), (1, 2), &ps)
+}
+
+/// x_diff(t) = (x(t) - x_ref(t)) / (max x_ref - min x_ref) over the last beat (fig:scarSens),
+/// x_ref interpolated at x's times; None if the reference is flat.
+pub fn xdiff_trace(x: &(Vec<f64>, Vec<f64>), r: &(Vec<f64>, Vec<f64>)) -> Option<Vec<(f64, f64)>> {
+    let (lo, hi) = extremes_in(r, f64::MIN, f64::MAX);
+    let scale = hi.zip(lo).map(|(a, b)| a - b).filter(|s| *s > 0.0)?;
+    Some(
+        x.0.iter()
+            .zip(&x.1)
+            .map(|(&t, &y)| (t, (y - interp(&r.0, &r.1, t)) / scale))
+            .collect(),
+    )
+}
+
+/// fig:scarSens: x_diff of LA pressure and LA volume over the last beat, every case of
+/// `report.xdiff_cases` against `report.xdiff_reference`.
+fn plot_xdiff(study: &Study, out: &Path) -> Result<bool, String> {
+    let r = &study.file.report;
+    let Some(reference) = &r.xdiff_reference else {
         return Ok(false);
+    };
+    let Some(rd) = CaseData::load(&case_dir(out, reference).join("run")) else {
+        return Ok(false);
+    };
+    let mut ps = Vec::new();
+    for (title, col) in [("LA pressure", "p_LA"), ("LA volume", "V_LA")] {
+        let name = |d: &CaseData| {
+            if col == "p_LA" {
+                col.to_string()
+            } else {
+                format!("{}.{col}", d.heart())
+            }
+        };
+        let mut series = Vec::new();
+        if let Some(rt) = rd.beat_trace(&name(&rd)) {
+            for c in &r.xdiff_cases {
+                let Some(d) = CaseData::load(&case_dir(out, c).join("run")) else {
+                    continue;
+                };
+                if let Some(pts) = d.beat_trace(&name(&d)).and_then(|x| xdiff_trace(&x, &rt)) {
+                    series.push(case_line(study, c, pts, false));
+                }
+            }
+        }
+        ps.push(panel(
+            &format!("{title} against {reference}"),
+            "time in the beat (s)",
+            "x_diff (1)",
+            series,
+        ));
     }
-    panels(
-        &out.join("avpd.png"),
-        (1, 2),
-        "time in the beat (s)",
-        &ps,
-        &case_names(study),
-    )?;
-    Ok(true)
+    draw_some(&out.join("scar_sensitivity.png"), (1, 2), &ps)
 }
 
 /// Files named edpvr*.csv anywhere under a folder.
@@ -2194,28 +2251,50 @@ fn plot_edpvr(study: &Study, out: &Path) -> Result<bool, String> {
         files.sort();
         for f in files {
             let Ok(t) = Table::read(&f) else { continue };
-            for (_, pts) in edpvr_curves(&t) {
-                series.push((c.name.clone(), pts, false));
+            for (k, (_, pts)) in edpvr_curves(&t).into_iter().enumerate() {
+                let mut s = case_line(study, &c.name, pts, false);
+                if k > 0 {
+                    s.label = None;
+                }
+                series.push(s);
             }
         }
     }
-    if series.is_empty() {
-        return Ok(false);
-    }
-    let ps: Vec<Panel> = vec![("EDPVR".into(), "p (mmHg)".into(), series)];
-    panels(
+    draw_some(
         &out.join("edpvr.png"),
         (1, 1),
-        "V (mL)",
-        &ps,
-        &case_names(study),
-    )?;
-    Ok(true)
+        &[panel("EDPVR", "V (mL)", "p (mmHg)", series)],
+    )
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// x_diff of x = x_ref + 0.1 (max x_ref - min x_ref) sin is 0.1 sin, at x's own times (the
+    /// reference sampled twice as finely is interpolated); a flat reference has none.
+    #[test]
+    fn xdiff_of_a_known_offset() {
+        let tr: Vec<f64> = (0..=200).map(|i| i as f64 * 0.005).collect();
+        let r = (
+            tr.clone(),
+            tr.iter().map(|t| 10.0 + 4.0 * t).collect::<Vec<_>>(),
+        );
+        let tx: Vec<f64> = (0..=100).map(|i| i as f64 * 0.01).collect();
+        let x = (
+            tx.clone(),
+            tx.iter()
+                .map(|t| 10.0 + 4.0 * t + 0.4 * (6.0 * t).sin())
+                .collect::<Vec<_>>(),
+        );
+        let d = xdiff_trace(&x, &r).unwrap();
+        assert_eq!(d.len(), tx.len());
+        for (t, v) in d {
+            assert!((v - 0.1 * (6.0 * t).sin()).abs() < 1e-12, "{t}: {v}");
+        }
+        let flat = (tr.clone(), vec![1.0; tr.len()]);
+        assert!(xdiff_trace(&x, &flat).is_none());
+    }
 
     /// The regression on the paper's own tab:LASystole (the nine lesion cases) gives the paper's
     /// R^2 (0.95 on IT, 0.70 on AT): an independent check of the fit and of which cases enter.

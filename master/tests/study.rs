@@ -37,15 +37,7 @@ fn la_ef_lv_edv(run: &std::path::Path, t0: f64, period: f64) -> (f64, f64) {
 fn smoke_study_summary_and_resume() {
     let dir = tmp("smoke");
     let out = dir.join("study");
-    let o = cosim(&[
-        "study",
-        SMOKE,
-        "--out",
-        out.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--quiet",
-    ]);
+    let o = study(SMOKE, &out, &["--jobs", "2"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(
         text(&o).contains("2 case(s) run, 0 already finished, 0 failed"),
@@ -82,10 +74,29 @@ fn smoke_study_summary_and_resume() {
     );
     assert!(rows.iter().all(|r| r["status"] == "ok"));
 
+    // weak-LA starts from the Control's final state (start_from): its beat is [1.2, 2.4] s,
+    // started with `cosim run --from`, its first row the Control's last.
+    let weak_done = std::fs::read_to_string(out.join("cases/weak-LA/done.toml")).unwrap();
+    assert!(weak_done.contains("\"--from\""), "{weak_done}");
+    let last_row = |p: &std::path::Path| {
+        let t = std::fs::read_to_string(p.join("timeseries.csv")).unwrap();
+        t.lines().last().unwrap().to_string()
+    };
+    let first_row = |p: &std::path::Path| {
+        let t = std::fs::read_to_string(p.join("timeseries.csv")).unwrap();
+        t.lines().nth(1).unwrap().to_string()
+    };
+    assert_eq!(
+        first_row(&out.join("cases/weak-LA/run")),
+        last_row(&out.join("cases/Control/run")),
+        "weak-LA starts where the Control ended"
+    );
+
     // Numbers against the time series, recomputed here.
     for r in &rows {
         let run = out.join("cases").join(&r["case"]).join("run");
-        let (ef, edv) = la_ef_lv_edv(&run, 0.0, 1.2);
+        let t0 = if r["case"] == "weak-LA" { 1.2 } else { 0.0 };
+        let (ef, edv) = la_ef_lv_edv(&run, t0, 1.2);
         assert!(
             (num(r, "LA_EF_pct") - ef).abs() < 1e-3,
             "{}: LA EF",
@@ -160,14 +171,7 @@ fn smoke_study_summary_and_resume() {
     // Resumed: nothing recomputed, no case file rewritten.
     let cases = out.join("cases");
     let before = mtimes(&cases);
-    let o = cosim(&[
-        "study",
-        SMOKE,
-        "--out",
-        out.to_str().unwrap(),
-        "--resume",
-        "--quiet",
-    ]);
+    let o = study(SMOKE, &out, &["--resume"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(
         text(&o).contains("0 case(s) run, 2 already finished"),
@@ -179,7 +183,7 @@ fn smoke_study_summary_and_resume() {
     assert_eq!(again, rows);
 
     // Without --resume an existing study folder is refused.
-    let o = cosim(&["study", SMOKE, "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = study(SMOKE, &out, &[]);
     assert!(
         !o.status.success() && text(&o).contains("--resume"),
         "{}",
@@ -189,14 +193,7 @@ fn smoke_study_summary_and_resume() {
     // A case without its marker (killed before it finished) is rerun, and only it.
     std::fs::remove_file(cases.join("weak-LA").join("done.toml")).unwrap();
     let ctrl_files = mtimes(&cases.join("Control"));
-    let o = cosim(&[
-        "study",
-        SMOKE,
-        "--out",
-        out.to_str().unwrap(),
-        "--resume",
-        "--quiet",
-    ]);
+    let o = study(SMOKE, &out, &["--resume"]);
     assert!(o.status.success(), "{}", text(&o));
     assert!(
         text(&o).contains("1 case(s) run, 1 already finished"),
@@ -205,18 +202,6 @@ fn smoke_study_summary_and_resume() {
     );
     assert_eq!(mtimes(&cases.join("Control")), ctrl_files);
     assert!(cases.join("weak-LA").join("done.toml").exists());
-}
-
-/// A study file with the given body, the base scene given by absolute path.
-fn study_file(dir: &std::path::Path, name: &str, body: &str) -> std::path::PathBuf {
-    let base = root().join("models/scenes/lumped.toml");
-    let p = dir.join(format!("{name}.toml"));
-    std::fs::write(
-        &p,
-        body.replace("@BASE", &base.to_string_lossy().replace('\\', "/")),
-    )
-    .unwrap();
-    p
 }
 
 #[test]
@@ -309,7 +294,7 @@ fn bad_studies_fail_before_any_run() {
     for (name, body, needles) in cases {
         let f = study_file(&dir, name, body);
         let out = dir.join(format!("{name}-out"));
-        let o = cosim(&["study", f.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        let o = study_loud(&f, &out, &[]);
         let t = text(&o);
         assert_eq!(o.status.code(), Some(1), "{name}: {t}");
         assert!(
@@ -330,24 +315,11 @@ fn changed_case_is_recomputed() {
     let out = dir.join("out");
     let body = "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 1 }\n[[case]]\nname = \"A\"\n[[case]]\nname = \"B\"\nscene = { \"heart.LA.E_act\" = 0.10 }\n";
     let f = study_file(&dir, "s", body);
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = study(&f, &out, &[]);
     assert!(o.status.success(), "{}", text(&o));
     let a_files = mtimes(&out.join("cases/A"));
     study_file(&dir, "s", &body.replace("0.10", "0.09"));
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-        "--resume",
-    ]);
+    let o = study(&f, &out, &["--resume"]);
     let t = text(&o);
     assert!(o.status.success(), "{t}");
     assert!(
@@ -377,13 +349,7 @@ fn regression_uses_reported_lesion_statistics() {
         body += &format!("[[case]]\nname = \"{n}\"\nscene = {{ \"heart.LA.E_act\" = {e} }}\n");
     }
     let f = study_file(&dir, "reg", &body);
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = study(&f, &out, &[]);
     assert!(o.status.success(), "{}", text(&o));
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("on IT: not available"), "{md}");
@@ -394,14 +360,7 @@ fn regression_uses_reported_lesion_statistics() {
         )
         .unwrap();
     }
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-        "--resume",
-    ]);
+    let o = study(&f, &out, &["--resume"]);
     assert!(
         o.status.success() && text(&o).contains("0 case(s) run"),
         "{}",
@@ -514,7 +473,9 @@ fn ablation_study_file_checks() {
     assert!(o.status.success(), "{t}");
     assert!(
         t.contains("2 case(s)")
-            && t.contains("weak-LA (to run, 1.000 beats): run.beats = 1, heart.LA.E_act = 0.06"),
+            && t.contains(
+                "weak-LA (to run, 1.000 beats, from Control): run.beats = 1, heart.LA.E_act = 0.06"
+            ),
         "{t}"
     );
 }
@@ -532,22 +493,12 @@ fn killed_study_leaves_no_marker_and_resumes() {
         "long",
         "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 15 }\n[[case]]\nname = \"A\"\n",
     );
-    let mut driver = std::process::Command::new(env!("CARGO_BIN_EXE_cosim"))
-        .args([
-            "study",
-            f.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ])
-        .current_dir(root())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut driver = spawn_study(&f, &out, &[], false);
     let ts = out.join("cases/A/run/timeseries.csv");
+    let run = out.join("cases/A/run");
     let t0 = std::time::Instant::now();
-    while std::fs::metadata(&ts).map_or(true, |m| m.len() < 20_000) {
+    // killed after the case saved its state at the end of beat 2 or later
+    while master::checkpoint::Checkpoint::read(&run).map_or(true, |c| c.master.k < 2400) {
         assert!(t0.elapsed().as_secs() < 120, "the case did not start");
         assert!(
             driver.try_wait().unwrap().is_none(),
@@ -556,13 +507,7 @@ fn killed_study_leaves_no_marker_and_resumes() {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     // One driver per study folder.
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--resume",
-    ]);
+    let o = study_loud(&f, &out, &["--resume"]);
     assert!(
         !o.status.success() && text(&o).contains("another cosim study (pid"),
         "{}",
@@ -579,16 +524,11 @@ fn killed_study_leaves_no_marker_and_resumes() {
         "the case kept running"
     );
     assert!(!out.join("cases/A/done.toml").exists());
-    let o = cosim(&[
-        "study",
-        f.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-        "--resume",
-    ]);
+    let o = study(&f, &out, &["--resume"]);
     assert!(
-        o.status.success() && text(&o).contains("1 case(s) run, 0 already finished"),
+        o.status.success()
+            && text(&o).contains("case A: unfinished; continuing from its checkpoint")
+            && text(&o).contains("1 case(s) run, 0 already finished"),
         "{}",
         text(&o)
     );
@@ -596,6 +536,69 @@ fn killed_study_leaves_no_marker_and_resumes() {
     assert_eq!(
         (rows[0]["status"].as_str(), num(&rows[0], "beats")),
         ("ok", 15.0)
+    );
+    // continued, not restarted: the run says where it resumed, and its rows are those of an
+    // uninterrupted run (one per step, times strictly increasing)
+    let meta = std::fs::read_to_string(run.join("meta.toml")).unwrap();
+    assert!(meta.contains("resumed at t = "), "{meta}");
+    let done = std::fs::read_to_string(out.join("cases/A/done.toml")).unwrap();
+    assert!(done.contains("\"--resume\""), "{done}");
+    let t: Vec<f64> = std::fs::read_to_string(&ts)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(t.len(), 15 * 1200 + 1);
+    assert!(t.windows(2).all(|w| w[1] > w[0]));
+}
+
+/// A case whose run exits 2 (a diagnosed stop: the coupling, or its oscillation detector) is
+/// failed, not finished: the study exits 2, the summary says "stopped", and `--resume` reruns it.
+#[test]
+fn stopped_case_is_failed_and_rerun() {
+    fmus();
+    let dir = tmp("stopped");
+    let out = dir.join("out");
+    // a base scene whose coupling cannot converge: one try per step, no halving
+    let src = root().join("models/scenes/lumped.toml");
+    let base = src.with_file_name(".test-study-stops.toml");
+    let text0 = std::fs::read_to_string(&src).unwrap();
+    std::fs::write(
+        &base,
+        text0.replacen(
+            "predictor = \"quadratic\"",
+            "predictor = \"quadratic\"\nmax_iterations = 1\nmax_halvings = 0",
+            1,
+        ),
+    )
+    .unwrap();
+    let f = dir.join("stops.toml");
+    std::fs::write(
+        &f,
+        format!(
+            "base = {:?}\n[common]\nscene = {{ \"run.beats\" = 1 }}\n[[case]]\nname = \"A\"\n",
+            base.to_string_lossy()
+        ),
+    )
+    .unwrap();
+    let o = study(&f, &out, &[]);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("case A: stopped") && t.contains("1 failed"),
+        "{t}"
+    );
+    let (_, rows) = summary(&out);
+    assert_eq!(rows[0]["status"], "stopped");
+    let o = study(&f, &out, &["--resume"]);
+    let _ = std::fs::remove_file(&base);
+    let t = text(&o);
+    assert_eq!(o.status.code(), Some(2), "{t}");
+    assert!(
+        t.contains("case A: stopped when it last ran (failed); rerunning")
+            && t.contains("1 case(s) run, 0 already finished, 1 failed"),
+        "{t}"
     );
 }
 
@@ -610,21 +613,7 @@ fn signalled_case_stops_the_study() {
         "three",
         "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 15 }\n[[case]]\nname = \"A\"\n[[case]]\nname = \"B\"\n[[case]]\nname = \"C\"\n",
     );
-    let driver = std::process::Command::new(env!("CARGO_BIN_EXE_cosim"))
-        .args([
-            "study",
-            f.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-            "--jobs",
-            "1",
-        ])
-        .current_dir(root())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let driver = spawn_study(&f, &out, &["--jobs", "1"], true);
     let pid = out.join("cases/A/pid");
     let t0 = std::time::Instant::now();
     while !pid.exists() || !out.join("cases/A/run/timeseries.csv").exists() {
@@ -652,4 +641,52 @@ fn signalled_case_stops_the_study() {
     let (_, rows) = summary(&out);
     let status: Vec<&str> = rows.iter().map(|r| r["status"].as_str()).collect();
     assert_eq!(status, ["unfinished", "not run", "not run"]);
+}
+
+/// fig:scarSens: x_diff = (x - x_ref) / (max x_ref - min x_ref) of LA pressure and volume over
+/// the last beat, against the reference case: the summary's max |x_diff| recomputed here from
+/// both runs' time series (same steps, so no interpolation), and the plot in summary.md.
+#[test]
+fn xdiff_table_and_plot() {
+    let dir = tmp("xdiff");
+    let out = dir.join("out");
+    let body = "base = \"@BASE\"\n[common]\nscene = { \"run.beats\" = 1 }\n[report]\nxdiff_reference = \"R\"\nxdiff_cases = [\"S\"]\n[[case]]\nname = \"R\"\n[[case]]\nname = \"S\"\nscene = { \"heart.LA.E_pass\" = 0.3 }\n";
+    let f = study_file(&dir, "x", body);
+    let o = study(&f, &out, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let cols = |case: &str| {
+        let t = std::fs::read_to_string(out.join("cases").join(case).join("run/timeseries.csv"))
+            .unwrap();
+        let mut lines = t.lines();
+        let h: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+            .collect();
+        move |c: &str| -> Vec<f64> {
+            let i = h.iter().position(|x| x == c).unwrap();
+            rows.iter().map(|r| r[i]).collect()
+        }
+    };
+    let (r, s) = (cols("R"), cols("S"));
+    let xd = |c: &str| {
+        let (x, y) = (s(c), r(c));
+        let ptp =
+            y.iter().copied().fold(f64::MIN, f64::max) - y.iter().copied().fold(f64::MAX, f64::min);
+        x.iter()
+            .zip(&y)
+            .map(|(a, b)| ((a - b) / ptp).abs())
+            .fold(0.0, f64::max)
+    };
+    let (_, rows) = summary(&out);
+    let srow = rows.iter().find(|r| r["case"] == "S").unwrap();
+    for (k, c) in [("xdiff_p_LA_max", "p_LA"), ("xdiff_V_LA_max", "heart.V_LA")] {
+        let want = xd(c);
+        eprintln!("{k}: {} (recomputed {want})", srow[k]);
+        assert!(want > 0.01, "{k}: the stiffer LA changes {c}");
+        // summary.csv carries 4 decimals
+        assert!((num(srow, k) - want).abs() <= 5e-5, "{k}");
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("(scar_sensitivity.png)"), "{md}");
+    assert!(out.join("scar_sensitivity.png").metadata().unwrap().len() > 1000);
 }

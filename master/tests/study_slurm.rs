@@ -1,6 +1,7 @@
 //! `cosim study --slurm` on a single-node Slurm cluster that this test starts and stops itself
 //! (munged, slurmctld, slurmd of the Debian packages `slurm-wlm` and `munge`; tests/run-all.sh
-//! installs them): the two-case smoke study runs as a job array, its summary has the columns and
+//! installs them): the two-case smoke study runs as two job arrays (weak-LA starts from the
+//! Control's final state), its summary has the columns and
 //! the numbers of the local run, and a resumed study submits nothing.
 mod study_common;
 use std::path::{Path, PathBuf};
@@ -175,9 +176,16 @@ fn smoke_study_through_slurm() {
         "{t}\nslurmctld.log, slurmd.log in {}",
         cluster.dir.display()
     );
-    assert!(t.contains("submitted 2 case(s) as Slurm job array"), "{t}");
+    // two waves: Control, then weak-LA from the Control's final state (start_from)
+    assert_eq!(
+        t.matches("submitted 1 case(s) as Slurm job array").count(),
+        2,
+        "{t}"
+    );
     let script = std::fs::read_to_string(study.join("slurm/study.sbatch")).unwrap();
-    assert!(script.contains("#SBATCH --array=0-1"), "{script}");
+    assert!(script.contains("#SBATCH --array=0-0"), "{script}");
+    let weak = std::fs::read_to_string(study.join("cases/weak-LA/done.toml")).unwrap();
+    assert!(weak.contains("\"--from\""), "{weak}");
 
     let (header, rows) = summary(&study);
     assert_eq!(header, master::study::COLUMNS);

@@ -99,3 +99,60 @@ pub fn mtimes(dir: &Path) -> Vec<(PathBuf, std::time::SystemTime)> {
     v.sort();
     v
 }
+
+fn study_args<'a>(file: &'a Path, out: &'a Path, quiet: bool, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut a = vec![
+        "study",
+        file.to_str().expect("UTF-8 path"),
+        "--out",
+        out.to_str().expect("UTF-8 path"),
+    ];
+    if quiet {
+        a.push("--quiet");
+    }
+    a.extend_from_slice(extra);
+    a
+}
+
+/// `cosim study FILE --out OUT --quiet EXTRA...` (from the workspace root).
+pub fn study(file: impl AsRef<Path>, out: &Path, extra: &[&str]) -> Output {
+    cosim(&study_args(file.as_ref(), out, true, extra))
+}
+
+/// As [`study`] without `--quiet`.
+pub fn study_loud(file: impl AsRef<Path>, out: &Path, extra: &[&str]) -> Output {
+    cosim(&study_args(file.as_ref(), out, false, extra))
+}
+
+/// A `cosim study FILE --out OUT --quiet EXTRA...` driver in the background; its output piped
+/// (`wait_with_output`) or dropped.
+pub fn spawn_study(file: &Path, out: &Path, extra: &[&str], piped: bool) -> std::process::Child {
+    fmus();
+    let io = || {
+        if piped {
+            std::process::Stdio::piped()
+        } else {
+            std::process::Stdio::null()
+        }
+    };
+    Command::new(env!("CARGO_BIN_EXE_cosim"))
+        .args(study_args(file, out, true, extra))
+        .current_dir(root())
+        .stdout(io())
+        .stderr(io())
+        .spawn()
+        .expect("cosim study starts")
+}
+
+/// A study file `DIR/NAME.toml` with the given body, `@BASE` replaced by the absolute path of
+/// models/scenes/lumped.toml.
+pub fn study_file(dir: &Path, name: &str, body: &str) -> PathBuf {
+    let base = root().join("models/scenes/lumped.toml");
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &p,
+        body.replace("@BASE", &base.to_string_lossy().replace('\\', "/")),
+    )
+    .expect("study file");
+    p
+}
