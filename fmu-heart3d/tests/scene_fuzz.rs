@@ -1,10 +1,15 @@
 //! Heart-scene fuzzing (issue 14): random mutations of the `[heart]` table of every committed
 //! scene (a value replaced by one of another type, NaN, infinities, huge and negative numbers, a
-//! key removed, an unknown key added) never panic the heart FMU's scene parser, and every
-//! rejection names the file and the mutated key. The master's part of the scenes is fuzzed in
-//! tests/tests/scene_fuzz.rs. Deterministic (fixed seed), well under a second.
+//! key removed, an unknown key added; the mutations of tests/support/scene_mutation.rs, shared
+//! with the master's scene fuzz tests/tests/scene_fuzz.rs) never panic the heart FMU's scene
+//! parser, and every rejection names the file and the mutated key. Deterministic (fixed seed),
+//! well under a second.
+
+#[path = "../../tests/support/scene_mutation.rs"]
+mod scene_mutation;
 
 use heart3d::scene::HeartScene;
+use scene_mutation::{Rng, Seg, check_rejection, fake_path, mutate, paths};
 use std::path::{Path, PathBuf};
 use toml::Value;
 
@@ -13,105 +18,6 @@ fn root() -> PathBuf {
         .parent()
         .expect("workspace root")
         .to_path_buf()
-}
-
-/// xorshift64*: a small deterministic generator (no dependency for a test).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-}
-
-/// A step of a path into a TOML document.
-#[derive(Clone, Debug)]
-enum Seg {
-    Key(String),
-    Idx(usize),
-}
-
-/// Every value of the document with its path (tables and arrays included).
-fn paths(v: &Value, here: &mut Vec<Seg>, out: &mut Vec<Vec<Seg>>) {
-    match v {
-        Value::Table(t) => {
-            for (k, x) in t {
-                here.push(Seg::Key(k.clone()));
-                out.push(here.clone());
-                paths(x, here, out);
-                here.pop();
-            }
-        }
-        Value::Array(a) => {
-            for (i, x) in a.iter().enumerate() {
-                here.push(Seg::Idx(i));
-                out.push(here.clone());
-                paths(x, here, out);
-                here.pop();
-            }
-        }
-        _ => {}
-    }
-}
-
-fn get_mut<'a>(v: &'a mut Value, p: &[Seg]) -> &'a mut Value {
-    p.iter().fold(v, |v, s| match s {
-        Seg::Key(k) => &mut v.as_table_mut().expect("table")[k.as_str()],
-        Seg::Idx(i) => &mut v.as_array_mut().expect("array")[*i],
-    })
-}
-
-/// The last key name on a path (what an error must mention).
-fn last_key(p: &[Seg]) -> String {
-    p.iter()
-        .rev()
-        .find_map(|s| match s {
-            Seg::Key(k) => Some(k.clone()),
-            Seg::Idx(_) => None,
-        })
-        .unwrap_or_default()
-}
-
-/// Whether `key` occurs in `e` as a whole word (`key `run.step``, `[coupling.pairs.output]`,
-/// the source line `step = nan` of a parse error).
-fn names_word(e: &str, key: &str) -> bool {
-    let word = |c: Option<char>| c.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_');
-    e.match_indices(key)
-        .any(|(i, _)| !word(e[..i].chars().next_back()) && !word(e[i + key.len()..].chars().next()))
-}
-
-const REPLACEMENTS: &[&str] = &[
-    "nan",
-    "inf",
-    "-inf",
-    "1e308",
-    "-1e308",
-    "0",
-    "-1",
-    "0.0",
-    "-0.5",
-    "9223372036854775807",
-    "-9223372036854775808",
-    "4294967296",
-    "1e-320",
-    "true",
-    "\"\"",
-    "\"x\"",
-    "[]",
-    "[1, 2]",
-    "{}",
-    "{ path = 1 }",
-    "\"../nowhere.fmu\"",
-];
-
-fn value_of(s: &str) -> Value {
-    let t: toml::Table = toml::from_str(&format!("x = {s}")).expect("replacement parses");
-    t["x"].clone()
 }
 
 #[test]
@@ -135,70 +41,21 @@ fn mutated_heart_tables_never_panic_and_name_file_and_key() {
         files += 1;
         HeartScene::parse(&text, path).expect("committed heart scene parses unmutated");
         let mut all = Vec::new();
-        paths(heart, &mut vec![Seg::Key("heart".into())], &mut all);
+        paths(heart, &mut vec![Seg::Key("heart".into())], &mut all, &[]);
         for _ in 0..150 {
-            let mut d = doc.clone();
-            let p = all[rng.below(all.len())].clone();
-            let mut kind = rng.below(3);
-            if kind == 1 && !get_mut(&mut d, &p).is_table() {
-                kind = 2;
-            }
-            let (parent, tail) = p.split_at(p.len() - 1);
-            let expect_key = match (kind, &tail[0]) {
-                (0, Seg::Key(k)) => {
-                    get_mut(&mut d, parent)
-                        .as_table_mut()
-                        .expect("table")
-                        .remove(k);
-                    last_key(&p)
-                }
-                (0, Seg::Idx(i)) => {
-                    get_mut(&mut d, parent)
-                        .as_array_mut()
-                        .expect("array")
-                        .remove(*i);
-                    last_key(&p)
-                }
-                (1, _) => {
-                    get_mut(&mut d, &p)
-                        .as_table_mut()
-                        .expect("table")
-                        .insert("bogus_key".into(), Value::Integer(1));
-                    "bogus_key".into()
-                }
-                _ => {
-                    *get_mut(&mut d, &p) = value_of(REPLACEMENTS[rng.below(REPLACEMENTS.len())]);
-                    last_key(&p)
-                }
-            };
-            let mutated = toml::to_string(&d).expect("serializes");
-            let fake = path.with_file_name(format!(
-                "fuzz-{}",
-                path.file_name().expect("name").to_string_lossy()
-            ));
+            let m = mutate(&doc, &all, &mut rng);
             tried += 1;
-            let r = std::panic::catch_unwind(|| HeartScene::parse(&mutated, &fake));
+            let fake = fake_path(path);
+            let r = std::panic::catch_unwind(|| HeartScene::parse(&m.text, &fake));
             let r = r.unwrap_or_else(|_| {
                 panic!(
-                    "the heart scene parser panicked on a mutation of {p:?} in {path:?}:\n{mutated}"
+                    "the heart scene parser panicked on a mutation of {:?} in {path:?}:\n{}",
+                    m.path, m.text
                 )
             });
             if let Err(e) = r {
                 rejected += 1;
-                assert!(e.contains("fuzz-"), "error does not name the file: {e}");
-                // The mutated key, or (a removal, or a value another key refers to, like an
-                // FMU name that `coupling.heart` names) the key where the inconsistency shows.
-                let exact = names_word(&e, &expect_key);
-                exact_key += usize::from(exact);
-                // A TOML type error shows the offending line (`path = 1`) with line and column.
-                let named = exact
-                    || e.contains("missing field")
-                    || e.contains("key `")
-                    || (e.contains("TOML parse error at line") && e.contains(" = "));
-                assert!(
-                    named,
-                    "error does not name the key {expect_key:?}: {e}\n(mutation of {p:?} in {path:?})"
-                );
+                exact_key += usize::from(check_rejection(&e, &m, path));
             }
         }
     }
