@@ -451,7 +451,8 @@ impl FmuModel for HeartFmu {
     }
 
     /// A state of another run (a checkpoint `cosim run --from` starts from) must have this
-    /// heart's chambers: a 3D LV of the same number of unknowns (same mesh), or none.
+    /// heart's chambers: 3D mechanics (the LV or the four-chamber body) with the same number of
+    /// unknowns (same mesh), or none.
     fn check_state(&self, s: &State) -> Result<(), String> {
         let here = self.heart.as_ref().map(|h| &h.state);
         let (Some(a), Some(b)) = (here, &s.heart) else {
@@ -464,10 +465,12 @@ impl FmuModel for HeartFmu {
         match (dofs(a), dofs(b)) {
             (x, y) if x == y => Ok(()),
             (Some(x), Some(y)) => Err(format!(
-                "the state's 3D LV has {y} displacement unknowns, this heart's has {x}: a different mesh"
+                "the state's 3D mechanics has {y} displacement unknowns, this heart's has {x}: another mesh or another 3D heart"
             )),
-            (Some(_), None) => Err("the state has a lumped LV, this heart's LV is 3D".into()),
-            (None, _) => Err("the state has a 3D LV, this heart's LV is lumped".into()),
+            (Some(_), None) => Err(
+                "the state is of a lumped heart (no 3D chamber), this heart has a 3D one".into(),
+            ),
+            (None, _) => Err("the state has a 3D chamber, this heart is lumped".into()),
         }
     }
 

@@ -270,7 +270,7 @@ fn damaged_or_mismatched_checkpoints_are_refused() {
     ]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     assert!(
-        text(&o).contains("does not fit") && text(&o).contains("lumped LV"),
+        text(&o).contains("does not fit") && text(&o).contains("lumped heart"),
         "{}",
         text(&o)
     );

@@ -118,13 +118,12 @@ fn smoke_study_summary_and_resume() {
         (num(weak, "dEF_pp") - d).abs() < 1e-3 && d > 5.0,
         "Delta EF {d}"
     );
-    // The lumped heart has no lesions and no AVPD outputs: those columns stay empty.
-    for k in [
-        "AT_pct",
-        "IT_pct",
-        "AVPD_mitral_atrial_mm",
-        "xdiff_p_LA_max",
-    ] {
+    // The lumped heart has no lesions (its AT_pct/IT_pct outputs are 0) and no AVPD: the AVPD
+    // and x_diff columns stay empty.
+    for k in ["AT_pct", "IT_pct"] {
+        assert!(rows.iter().all(|r| num(r, k) == 0.0), "{k} should be 0");
+    }
+    for k in ["AVPD_mitral_atrial_mm", "xdiff_p_LA_max"] {
         assert!(rows.iter().all(|r| r[k].is_empty()), "{k} should be empty");
     }
     // Paper beside ours: the Control row carries tab:LASystole's Control.
