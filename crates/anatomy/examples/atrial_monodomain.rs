@@ -140,13 +140,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..MonodomainConfig::paper(regions, vec![])
         };
         let t = Instant::now();
-        let mut m = Monodomain::new(&mesh, cfg)?;
         let t_end = t_window.unwrap_or(1.6 * eik.summary.atria_last * 1e3 + 20.0);
-        while m.time_ms() < t_end {
-            m.advance_to((m.time_ms() + 10.0).min(t_end))?;
-        }
+        // MONO_TIMES=FILE: the monodomain times (little-endian f64 per atrial node, ms) of an
+        // earlier run instead of a new one
+        let (lat, timings) = if let Ok(f) = std::env::var("MONO_TIMES") {
+            let b = std::fs::read(&f)?;
+            let v: Vec<f64> = b
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                .collect();
+            if v.len() != sub.mesh.n_nodes() {
+                return Err(format!(
+                    "{f}: {} values, the atria have {} nodes",
+                    v.len(),
+                    sub.mesh.n_nodes()
+                )
+                .into());
+            }
+            (v, None)
+        } else {
+            let mut m = Monodomain::new(&mesh, cfg)?;
+            // to half a step: t_ms accumulates dt, so `time_ms() < t_end` may never turn false
+            while m.time_ms() + 0.5 * dt < t_end {
+                m.advance_to((m.time_ms() + 10.0).min(t_end))?;
+            }
+            (m.activation_times().to_vec(), Some(m.timings()))
+        };
+        let lat = &lat;
         let t_mono = t.elapsed().as_secs_f64();
-        let lat = m.activation_times();
         if let Some(d) = &out_dir {
             std::fs::create_dir_all(d)?;
             let mut csv = String::from("atrial_node,ep_node,t_eikonal_ms,t_monodomain_ms\n");
@@ -186,8 +207,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         );
         println!(
             "wall: eikonal {t_eik:.2} s (whole heart), CV tuning {t_tune:.1} s, monodomain {t_mono:.1} s ({:.0} ms simulated at dt {dt} ms; timings {:?})",
-            t_end,
-            m.timings()
+            t_end, timings
         );
     }
     Ok(())
