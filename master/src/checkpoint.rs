@@ -28,7 +28,7 @@
 //! its factorization likewise), so even two uninterrupted runs agree only to the Newton and
 //! coupling tolerances; a resumed run starts with a fresh workspace and agrees to the same level
 //! (measured on the 384-tet LV: 2.8e-8 mmHg after the resume, 2.7e-7 mmHg between two
-//! uninterrupted runs). The heart's own output folder (`lv3d/` VTU series) restarts its frame
+//! uninterrupted runs; since the exact-Newton option, 1.2e-9 mmHg for both). The heart's own output folder (`lv3d/` VTU series) restarts its frame
 //! numbering on a resumed run.
 
 use crate::coupling::Coupler;

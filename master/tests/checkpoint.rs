@@ -422,7 +422,9 @@ fn lv3d_kill_and_resume_agrees_to_the_tolerances() {
             .fold(0.0, f64::max)
     };
     // Beat 1 of both runs is computed without a resume: their difference there is that of two
-    // uninterrupted runs (measured 2.7e-7 mmHg; beat 2 after the resume: 2.8e-8 mmHg, 3.9e-9 mL).
+    // uninterrupted runs. Measured: 2.7e-7 mmHg in beat 1, 2.8e-8 mmHg / 3.9e-9 mL after the
+    // resume (modified Newton); 1.2e-9 mmHg in both beats, 1.6e-10 mL (after the exact-Newton
+    // option of a4f7dd3).
     let (dp, dv) = (dev("p_LV", half), dev("heart.V_LV", half));
     eprintln!(
         "3D LV resume vs uninterrupted ({wall:.1} s per 2-beat run): max |dp_LV| {dp:.2e} mmHg, max |dV_LV| {dv:.2e} mL in beat 2; beat 1: {:.2e} mmHg",
