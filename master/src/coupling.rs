@@ -1573,6 +1573,24 @@ mod interface_mode {
         for r in [0.0, 0.5, 0.9] {
             assert!(worst(gen_alpha(r), true) < 1.0, "rho_inf {r}");
         }
+        // With the paper's stiffness-proportional damping alpha2 as well (c = alpha1 m + alpha2 k):
+        // still |lambda| < 1, but only just (0.9999997 at m/L 1, omega h 1000): a stiff, viscous
+        // wall has a tiny step compliance, the limit lambda = -1 + 8 eps of the quasi-static case,
+        // so the mode is weakly damped (docs/verification-lv3d.md, "Filling").
+        for a2 in [0.005, 0.015, 0.03] {
+            let mut r: f64 = 0.0;
+            for im in 0..=8 {
+                let m = 10f64.powf(-3.0 + 0.5 * im as f64) * L;
+                for iw in 0..=10 {
+                    let wh = 10f64.powf(-2.0 + 0.5 * iw as f64);
+                    let k = m * (wh / H).powi(2);
+                    let x = spurious_radius(gen_alpha(0.5), (m, 500.0 * m + a2 * k, k), L, H, true);
+                    r = r.max(x);
+                }
+            }
+            eprintln!("held, generalized-alpha 0.5, alpha2 {a2} s: worst |lambda| {r:.7}");
+            assert!(r < 1.0, "alpha2 {a2}: {r}");
+        }
         let m = 1e-2 * L;
         let lv = (m, 500.0 * m, m * (0.5 / H).powi(2));
         let paper_ramp = spurious_radius(PAPER, lv, L, H, false);

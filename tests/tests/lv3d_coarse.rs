@@ -123,9 +123,12 @@ fn lv_ellipsoid_coarse_one_beat() {
         .into_iter()
         .filter(|&(a, b)| (b + 1 < n && za[b + 1] >= 1e-3) || (a > 0 && za[a - 1] >= 1e-3))
         .collect();
+    // The isovolumic contraction is always resolved (about 14 ms); the relaxation is not: the
+    // aortic valve state falls below 1e-3 within 2 ms of the mitral opening (0.680-0.682 s with
+    // the paper's alpha2 = 0.005 s, one 2 ms sample before), so it may have no sample at all.
     assert!(
-        iso.len() >= 2,
-        "expected isovolumic contraction and relaxation, got {iso:?}"
+        iso.iter().any(|&(_, b)| b + 1 < n && za[b + 1] >= 1e-3),
+        "expected an isovolumic contraction, got {iso:?}"
     );
     for (a, b) in iso {
         let seg = &vh[a..=b];
@@ -175,6 +178,12 @@ fn old_settings_are_stopped_by_the_oscillation_detector() {
     let mut edits = cheap("lv-old-settings");
     edits.push(("inputs = \"held\"", "inputs = \"ramp\"".into()));
     edits.push(("input_hold = 1 }", "input_hold = 0 }".into()));
+    // and the old calibration's alpha2 = 0 (with the paper's 0.005 s the old scheme fails in the
+    // first beat, at 0.62 s, rather than oscillating)
+    edits.push((
+        "rayleigh = [500.0, 0.005]",
+        "rayleigh = [500.0, 0.0]".into(),
+    ));
     // the old coupling too (Broyden): the exact Newton leaves residuals of about 1e-10 mL instead
     // of 1e-8, a 100 x smaller seed of the same unstable mode, which then needs more beats to grow
     edits.push((
@@ -223,7 +232,7 @@ fn old_settings_are_stopped_by_the_oscillation_detector() {
 
 /// The fixed scheme (p(t+h) held, generalized-alpha rho_inf 0.5) over many beats, on the cheap
 /// variant with the paper's S_peak (450 kPa; the 1-element wall is stiffer than the coarse
-/// scene's): max |second difference| of p_LV below 5 mmHg in every beat (measured 1.80-2.60),
+/// scene's): max |second difference| of p_LV below 5 mmHg in every beat (measured 1.80-2.60 with alpha2 = 0, 2.22-3.39 with the paper's 0.005 s),
 /// and `stop_at_limit_cycle` stops the run once the master declares the limit cycle (the
 /// circulation's |SV_diff| < 1 mL at 2 consecutive beat ends, no oscillation active; measured:
 /// end of beat 20, t = 24 s, 81 s wall on the loaded 2-core machine). The 20-beat coarse-scene

@@ -56,6 +56,8 @@ pub struct SolidTable {
     pub formulation: Option<String>,
     /// bulk modulus kappa (Pa) of eq:usyk
     pub kappa: Option<f64>,
+    /// stiffness mu (Pa) of eq:usyk for the myocardium (tab:PassiveMech 325.56 Pa)
+    pub mu: Option<f64>,
     /// eq:Sa peak tension (Pa), tab:ActiveTension LV 450 kPa
     pub S_peak: Option<f64>,
     pub activation_onset: Option<f64>,
@@ -103,6 +105,8 @@ pub struct SolidSpec {
     pub helix: [f64; 2],
     pub formulation: Formulation,
     pub kappa: f64,
+    /// eq:usyk mu of the myocardium (Pa); the scar keeps tab:PassiveMech's 2 x 325.56 Pa
+    pub mu: f64,
     pub active: ActiveParams,
     pub activation: [f64; 3],
     /// Some: eikonal activation from endocardial sites (then `activation[2]` is unused)
@@ -129,6 +133,7 @@ impl Default for SolidSpec {
             helix: [60.0, -60.0],
             formulation: Formulation::P1,
             kappa: 1e6,
+            mu: 325.56,
             active: ActiveParams::lv(),
             activation: [0.14, 0.03, 0.015],
             eikonal: None,
@@ -194,6 +199,12 @@ impl SolidSpec {
                 return bad("kappa", format!("must be in [1e3, 1e9] Pa, got {k}"));
             }
             s.kappa = k;
+        }
+        if let Some(m) = t.mu {
+            if !(1.0..=1e5).contains(&m) {
+                return bad("mu", format!("must be in [1, 1e5] Pa, got {m}"));
+            }
+            s.mu = m;
         }
         if let Some(x) = t.S_peak {
             if !(0.0..=1e7).contains(&x) {
@@ -402,6 +413,7 @@ impl SolidSpec {
     /// (mu x2, alpha x5, passive) in region 2, base clamped, endocardial pressure on cavity 0.
     pub fn problem_config(&self) -> ProblemConfig {
         let mut myo = Usyk::myocardium();
+        myo.mu = self.mu;
         myo.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: self.kappa });
         let mut scar = Usyk::scar();
         scar.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: self.kappa });
@@ -1032,6 +1044,10 @@ mod tests {
             (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nkappa = 1.0\n",
                 vec!["heart.LV.solid.kappa", "[1e3, 1e9]"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nmu = 0.1\n",
+                vec!["heart.LV.solid.mu", "[1, 1e5]"],
             ),
             (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nmeshh = [1, 2, 3]\n",
