@@ -85,7 +85,7 @@ pub struct SolidTable {
     pub newton_rtol: Option<f64>,
     /// Newton of the Newmark steps: "modified" (stale factorization, linear rate), "exact"
     /// (GMRES on the current K_G preconditioned by the held factorization) or "auto" (default:
-    /// modified while K_G is symmetric, exact once it is not)
+    /// modified iterations while K_G is symmetric, exact once it is not; dV/dp by GMRES)
     pub newmark_newton: Option<String>,
     /// Rayleigh damping [alpha1 (1/s), alpha2 (s)] (paper: 500, 0.005)
     pub rayleigh: Option<[f64; 2]>,

@@ -44,10 +44,12 @@
 //!   assembles K_G(u) (at a trial point together with its residual) and solves K_G du = -G by
 //!   GMRES preconditioned by the held LDL^T (of an earlier iterate, try or step; of the symmetric
 //!   part when K_G is not symmetric), refactorized only when GMRES needs more than 10 products;
-//!   dV/dp the same way. On the symmetric LV scenes it needs 1.5x fewer iterations but costs
-//!   about 20 % more step time than the modified Newton (a tangent assembly per iteration against
-//!   a residual: docs/performance-mechanics.md), so `Auto` keeps the modified Newton while K_G is
-//!   symmetric and switches to exact Newton, instead of the general LU, once it is not.
+//!   dV/dp the same way. On the symmetric LV scenes it needs 1.4x fewer iterations but costs
+//!   more step time than the modified Newton (a tangent assembly per iteration against a
+//!   residual), while its dV/dp is 3x cheaper than a fresh factorization
+//!   (docs/performance-mechanics.md); so `Auto` keeps the modified iterations while K_G is
+//!   symmetric, switches to exact ones, instead of the general LU, once it is not, and always
+//!   takes dV/dp from the exact tangent and GMRES.
 //!
 //! Converged when |G| <= rtol |f_p| + atol with |f_p| the norm of the reference-configuration
 //! pressure load at max(|p|, 1 mmHg) (the scale of `MechanicsProblem`'s own criterion).
@@ -188,9 +190,11 @@ impl Integrator {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NewtonMode {
     /// modified Newton with the stale factorization while K_G is symmetric (measured faster on
-    /// the LV scenes: docs/performance-mechanics.md); exact Newton once a non-symmetric K_G is met
+    /// the LV scenes: docs/performance-mechanics.md); exact Newton once a non-symmetric K_G is
+    /// met; dV/dp by GMRES on the exact tangent with the held factorization
     Auto,
-    /// always the modified Newton (the general LU for a non-symmetric K_G)
+    /// always the modified Newton (the general LU for a non-symmetric K_G; dV/dp from a fresh
+    /// factorization)
     Modified,
     /// always exact Newton steps: K_G(u) assembled each iteration, GMRES preconditioned by the
     /// held LDL^T (of K_G or its symmetric part), refactorized when GMRES needs more than
@@ -874,7 +878,11 @@ impl Newmark {
                     f64::INFINITY
                 };
                 let n_fresh = (need / -self.counters.fresh_rate().ln()).ceil().max(1.0);
-                if c_ref + n_fresh * c_it < n_stale * c_it {
+                // also when the stale rate would use up half the iteration budget (the cost
+                // model's wall times vary with the machine's load)
+                if c_ref + n_fresh * c_it < n_stale * c_it
+                    || it as f64 + n_stale > 0.5 * opts.max_iter as f64
+                {
                     self.factored_h = None;
                 }
             } else if rn > tol && (rate >= 0.5 || rate.is_nan()) {
@@ -959,7 +967,7 @@ impl Newmark {
             .iter()
             .map(|x| -s * x)
             .collect();
-        if self.exact {
+        if self.exact || self.mode == NewtonMode::Auto {
             // exact K_G at end.u, solved by GMRES with the held factorization (to 1e-10)
             let kv = self.assemble_kg(prob, &end.u, &end.loads)?;
             let tol = 1e-10 * norm(&dudp);
