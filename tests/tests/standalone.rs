@@ -4,8 +4,8 @@
 //! Goal: every tracked file keeps its paths inside the checkout, the reference data are the exact
 //! copies their provenance records, and a scene run from the clone resolves everything inside it.
 //! Checks, on `git clone` of the committed tree into a temporary folder:
-//! 1. no tracked text file names an absolute path of a machine's layout (`/work/`, `/home/`, ...)
-//!    or a sibling folder of the checkout (`shared/`), and no relative `../` path in a program,
+//! 1. no tracked text file names an absolute path of a machine's layout (a home folder, the
+//!    workplace's root, ...) or the sibling folder of inputs beside the checkout, and no relative `../` path in a program,
 //!    scene or script (not Markdown, which quotes paths relative to other files) leaves the
 //!    clone when resolved from the file's folder (or its package's, after CARGO_MANIFEST_DIR);
 //!    paths that stay inside but do not exist yet are printed, not failed (e.g. a study naming a
@@ -64,20 +64,21 @@ fn tracked(repo: &Path) -> Vec<String> {
         .collect()
 }
 
-/// Substrings that name a place outside any checkout.
-const FORBIDDEN: &[&str] = &[
-    "/work/",
-    "/home/",
-    "/Users/",
-    "/root/",
-    "/mnt/",
-    "../shared",
-    "shared/reference",
-    "shared/DESIGN",
-    "shared/STYLE",
-    "shared/FMI-NOTES",
-    "shared/seed",
-];
+/// Substrings that name a place outside any checkout: absolute roots of a machine's layout and
+/// the sibling folder of inputs. Assembled from parts, so that this file names none of them and
+/// is checked like every other file.
+fn forbidden() -> Vec<String> {
+    let mut v: Vec<String> = ["work", "home", "Users", "root", "mnt"]
+        .iter()
+        .map(|d| format!("/{d}/"))
+        .collect();
+    let sibling = "shared";
+    v.push(format!("../{sibling}"));
+    for f in ["reference", "DESIGN", "STYLE", "FMI-NOTES", "seed"] {
+        v.push(format!("{sibling}/{f}"));
+    }
+    v
+}
 
 /// Every `../` path in `text` (a file at `rel`, relative to the root) that leaves the root; those
 /// that stay inside but name nothing there are printed.
@@ -152,6 +153,7 @@ fn clone_reads_nothing_outside_itself() {
     assert!(files.len() > 100, "only {} tracked files", files.len());
     let mut problems = vec![];
     let mut scanned = 0;
+    let forbidden = forbidden();
     for rel in &files {
         let Ok(bytes) = std::fs::read(repo.join(rel)) else {
             continue; // a submodule or a link: nothing to read
@@ -161,7 +163,7 @@ fn clone_reads_nothing_outside_itself() {
         };
         scanned += 1;
         for (n, line) in text.lines().enumerate() {
-            for f in FORBIDDEN {
+            for f in &forbidden {
                 if line.contains(f) && !line.contains("FORBIDDEN-EXAMPLE") {
                     problems.push(format!("{rel}:{}: names {f:?}: {}", n + 1, line.trim()));
                 }
@@ -175,8 +177,6 @@ fn clone_reads_nothing_outside_itself() {
         "{} tracked files, {scanned} text files scanned",
         files.len()
     );
-    // this file lists the forbidden strings itself
-    problems.retain(|p| !p.starts_with("tests/tests/standalone.rs:"));
     assert!(
         problems.is_empty(),
         "{} path problems:\n{}",
