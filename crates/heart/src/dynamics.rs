@@ -323,6 +323,36 @@ impl Stepper {
         Ok(())
     }
 
+    /// Turns the static residual r(u) at t_{n+1} into G(u): the alpha_f mix with r_n, the mass
+    /// and Rayleigh-mass terms at the alpha-weighted state, fixed dofs zeroed. Shared by
+    /// `system` and `residual_norm` so that both see the same G.
+    fn add_inertia(&self, prob: &MechanicsProblem, u: &[f64], r: &mut [f64]) {
+        let st = self.start.as_ref().expect("start set");
+        let (am, af) = (self.alpha_m, self.alpha_f);
+        let c0 = self.c0(st.h);
+        let gc = self.gamma * st.h * c0;
+        let a1 = self.opts.alpha1;
+        if let Some(r_n) = &st.r_n {
+            r.iter_mut()
+                .zip(r_n)
+                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
+        }
+        let mix: Vec<f64> = (0..u.len())
+            .map(|i| {
+                ((1.0 - am) * c0 * u[i] + st.am_off[i])
+                    + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
+            })
+            .collect();
+        let mut y = vec![0.0; u.len()];
+        prob.pattern().mul_vec(&self.mass, &mix, &mut y);
+        r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
+        for (d, f) in prob.fixed().iter().enumerate() {
+            if *f {
+                r[d] = 0.0;
+            }
+        }
+    }
+
     /// G(u) and K_G(u) (fixed dofs eliminated).
     fn system(
         &mut self,
@@ -333,31 +363,11 @@ impl Stepper {
         let t0 = Instant::now();
         let st = self.start.as_ref().expect("start set");
         let (mut r, mut kv) = prob.tangent_raw(u, loads)?;
+        self.add_inertia(prob, u, &mut r);
         let (am, af) = (self.alpha_m, self.alpha_f);
         let c0 = self.c0(st.h);
-        let gc = self.gamma * st.h * c0;
         let a1 = self.opts.alpha1;
-        if let Some(r_n) = &st.r_n {
-            r.iter_mut()
-                .zip(r_n)
-                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
-        }
-        let n = u.len();
-        let mix: Vec<f64> = (0..n)
-            .map(|i| {
-                ((1.0 - am) * c0 * u[i] + st.am_off[i])
-                    + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
-            })
-            .collect();
-        let mut y = vec![0.0; n];
-        prob.pattern().mul_vec(&self.mass, &mix, &mut y);
-        r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
         let fixed = prob.fixed();
-        for (d, f) in fixed.iter().enumerate() {
-            if *f {
-                r[d] = 0.0;
-            }
-        }
         let cm = c0 * ((1.0 - am) + (1.0 - af) * a1 * self.gamma * st.h);
         kv.iter_mut()
             .zip(&self.mass)
@@ -379,32 +389,8 @@ impl Stepper {
         loads: &Loads,
     ) -> std::result::Result<f64, Error> {
         let t0 = Instant::now();
-        let st = self.start.as_ref().expect("start set");
         let mut r = prob.residual(u, loads)?;
-        let (am, af) = (self.alpha_m, self.alpha_f);
-        let c0 = self.c0(st.h);
-        let gc = self.gamma * st.h * c0;
-        let a1 = self.opts.alpha1;
-        if let Some(r_n) = &st.r_n {
-            r.iter_mut()
-                .zip(r_n)
-                .for_each(|(a, b)| *a = (1.0 - af) * *a + b);
-        }
-        let n = u.len();
-        let mix: Vec<f64> = (0..n)
-            .map(|i| {
-                ((1.0 - am) * c0 * u[i] + st.am_off[i])
-                    + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
-            })
-            .collect();
-        let mut y = vec![0.0; n];
-        prob.pattern().mul_vec(&self.mass, &mix, &mut y);
-        r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
-        for (d, f) in prob.fixed().iter().enumerate() {
-            if *f {
-                r[d] = 0.0;
-            }
-        }
+        self.add_inertia(prob, u, &mut r);
         self.counters.assembly_s += t0.elapsed().as_secs_f64();
         Ok(norm(&r))
     }
