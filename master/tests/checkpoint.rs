@@ -12,26 +12,12 @@
 //! - `stop_at_limit_cycle = true` stops at the end of the beat that reaches the limit cycle and
 //!   says which beat.
 
+mod study_common;
 use master::checkpoint::Checkpoint;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root")
-        .to_path_buf()
-}
-
-fn fmus() {
-    static DONE: std::sync::OnceLock<()> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        let r = root();
-        master::package::package_workspace(&r, &r.join("target").join("fmu"), false, &[])
-            .expect("building and packaging the FMUs");
-    });
-}
+use study_common::{fmus, root};
 
 fn out(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR"))

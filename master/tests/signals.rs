@@ -9,25 +9,11 @@
 //!   16384 bytes long): the file may then end in an unterminated fragment, which the readers
 //!   (`Table::read`) drop. The test checks that a fragment only ever ends at a page boundary.
 
+mod study_common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("workspace root")
-        .to_path_buf()
-}
-
-fn fmus() {
-    static DONE: std::sync::OnceLock<()> = std::sync::OnceLock::new();
-    DONE.get_or_init(|| {
-        let r = root();
-        master::package::package_workspace(&r, &r.join("target").join("fmu"), false, &[])
-            .expect("building and packaging the FMUs");
-    });
-}
+use study_common::{fmus, root};
 
 fn out(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR"))

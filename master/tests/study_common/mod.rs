@@ -1,5 +1,5 @@
-//! Helpers of the `cosim study` tests: the FMUs packaged once per test binary, the cosim
-//! executable, fresh folders, summary.csv as maps.
+//! Helpers of master's integration tests (`cosim study`, checkpoint, signals): the FMUs packaged
+//! once per test binary, the cosim executable, fresh folders, summary.csv as maps.
 #![allow(dead_code)]
 
 use std::collections::HashMap;
