@@ -26,6 +26,7 @@
 //! newton_rtol = 1e-10
 //! contact = true                        # epicardium-pericardium springs
 //! vtu_interval = 0.0                    # s; > 0: VTU frames of the body (crate::fourchamber_output)
+//! vtu_start = 0.0                       # s; no frame before it (e.g. only the last beat, for fig:strain)
 //! ```
 //!
 //! Per communication step the end pressures (mmHg) of the 3D chambers are held over the step
@@ -74,6 +75,7 @@ pub struct BodyTable {
     pub newton_rtol: Option<f64>,
     pub contact: Option<bool>,
     pub vtu_interval: Option<f64>,
+    pub vtu_start: Option<f64>,
 }
 
 /// A checked four-chamber specification.
@@ -97,6 +99,8 @@ pub struct FourChamberSpec {
     pub contact: bool,
     /// s between VTU frames of the body (0: none; `crate::fourchamber_output`)
     pub vtu_interval: f64,
+    /// no VTU frame before this time (s)
+    pub vtu_start: f64,
     pub cycle_length: f64,
     /// folder for the EDPVR / unloading CSVs (None: none)
     pub output: Option<PathBuf>,
@@ -201,6 +205,13 @@ impl FourChamberSpec {
                 format!("must be >= 0 s (0: no VTU frames), got {vtu_interval}"),
             );
         }
+        let vtu_start = s.vtu_start.unwrap_or(0.0);
+        if !(vtu_start >= 0.0 && vtu_start.is_finite()) {
+            return bad(
+                "solid.vtu_start",
+                format!("must be >= 0 s (no VTU frame before it), got {vtu_start}"),
+            );
+        }
         Ok(Self {
             mesh,
             chambers,
@@ -218,6 +229,7 @@ impl FourChamberSpec {
             newton_rtol,
             contact: s.contact.unwrap_or(true),
             vtu_interval,
+            vtu_start,
             cycle_length,
             output: None,
         })
@@ -397,6 +409,7 @@ impl FourChamber {
             act.tet_times.clone(),
             spec.output.as_deref(),
             spec.vtu_interval,
+            spec.vtu_start,
         )?;
         let rest = solid.problem.save_state();
         let edpvr = if spec.unloading {

@@ -113,6 +113,7 @@ impl FieldOutput {
         activation_times: Vec<f64>,
         dir: Option<&Path>,
         vtu_interval: f64,
+        vtu_start: f64,
     ) -> Result<Self, String> {
         let t0 = Instant::now();
         let model = FieldModel::for_solid(solid, activation_times)
@@ -136,7 +137,8 @@ impl FieldOutput {
             if vtu_interval > 0.0 {
                 series = Some(
                     VtuSeries::new(dir, "heart", vtu_interval)
-                        .map_err(|err| e("heart.pvd", err))?,
+                        .map_err(|err| e("heart.pvd", err))?
+                        .starting_at(vtu_start),
                 );
             }
         }
@@ -205,22 +207,24 @@ mod tests {
         assert!(xml.contains("in kPa") && xml.contains("(dimensionless)"));
     }
 
-    /// A negative or non-finite VTU interval is refused, naming the key.
+    /// A negative or non-finite VTU interval or start is refused, naming the key.
     #[test]
     fn bad_vtu_interval_names_the_key() {
         let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/meshes/heart_coarse.msh");
-        for x in ["-0.01", "nan"] {
-            let text = format!(
-                "[heart]\nmesh = {:?}\n[heart.solid]\nvtu_interval = {x}\n[heart.LV]\nmodel = \"3d\"\n",
-                mesh.display().to_string()
-            );
-            let e = crate::scene::HeartScene::parse(&text, Path::new("x.toml")).unwrap_err();
-            assert!(
-                e.contains("x.toml")
-                    && e.contains("heart.solid.vtu_interval")
-                    && e.contains(">= 0 s"),
-                "{e}"
-            );
+        for key in ["vtu_interval", "vtu_start"] {
+            for x in ["-0.01", "nan"] {
+                let text = format!(
+                    "[heart]\nmesh = {:?}\n[heart.solid]\n{key} = {x}\n[heart.LV]\nmodel = \"3d\"\n",
+                    mesh.display().to_string()
+                );
+                let e = crate::scene::HeartScene::parse(&text, Path::new("x.toml")).unwrap_err();
+                assert!(
+                    e.contains("x.toml")
+                        && e.contains(&format!("heart.solid.{key}"))
+                        && e.contains(">= 0 s"),
+                    "{e}"
+                );
+            }
         }
     }
 }

@@ -334,6 +334,13 @@ impl VtuSeries {
         })
     }
 
+    /// No frame before `t0` (s): the first one is written at the first step at or after it.
+    /// A study that needs only the last beat's fields (fig:strain) writes only those.
+    pub fn starting_at(mut self, t0: f64) -> Self {
+        self.next = self.next.max(t0);
+        self
+    }
+
     /// Whether a frame is due at time t (s).
     pub fn due(&self, t: f64) -> bool {
         self.interval > 0.0 && t >= self.next - 1e-9 * self.interval
@@ -650,5 +657,19 @@ mod tests {
         assert_eq!(e.len(), 3, "{pvd}");
         assert_eq!(e[2].1, "heart_0000200.vtu");
         assert!(dir.path().join("heart_0000120.vtu").exists());
+
+        // vtu_start 0.015 s: nothing before it, then the first step at or after it and the grid
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = VtuSeries::new(dir.path(), "heart", 0.01)
+            .unwrap()
+            .starting_at(0.015);
+        for k in 0..8 {
+            let t = 0.004 * k as f64;
+            if s.due(t) {
+                s.write(t, &xml).unwrap();
+            }
+        }
+        let times: Vec<f64> = s.entries().iter().map(|e| e.0).collect();
+        assert_eq!(times, vec![0.016, 0.02]);
     }
 }
