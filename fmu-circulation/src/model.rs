@@ -5,6 +5,8 @@
 //!   Q_SysPer = (pC_SysArt - p_SysVen) / R_SysPer,         Q_SysVen = (p_SysVen - p_RA) / R_SysVen
 //!   L dQ_Aortic/dt = (p_LV - pC_SysArt) - R_SysArt Q_Aortic - B Q_Aortic |Q_Aortic|   (pulmonary alike)
 //!   L dQ_Mitral/dt = (p_LA - p_LV) - B Q_Mitral |Q_Mitral|                             (tricuspid alike)
+//!   (each valve with - c (dL/dt) Q on the right for valve_inertance_form = c; c = 0, the paper's, by
+//!   default; valve.rs)
 //!   dV_LV/dt = Q_Mitral - Q_Aortic, dV_SysArt/dt = Q_Aortic - Q_SysPer, ...,  dSV_diff/dt = Q_Ao - Q_Pul
 //!
 //! With the four chamber pressures as inputs the 17 states split exactly into four independent valve
@@ -379,6 +381,7 @@ impl Circulation {
     ) -> Result<usize, String> {
         let u = move |t: f64, i: usize| u0[i] + du[i] * (t - t0);
         let rho = self.params[P::RHO_BLOOD];
+        let form = self.params[P::VALVE_INERTANCE_FORM];
         match blk {
             // Atrioventricular valves: y = [Q, zeta], dp = p_atrium - p_ventricle.
             0 | 1 => {
@@ -390,10 +393,7 @@ impl Circulation {
                 let valve = self.valve(k);
                 let mut f = move |t: f64, y: &[f64; 2]| {
                     let dp = u(t, pa) - u(t, pv);
-                    [
-                        valve.flow_rate(y[0], y[1], dp, 0.0, rho),
-                        valve.zeta_rate(y[1], dp),
-                    ]
+                    valve.rates(y[0], y[1], dp, 0.0, rho, form)
                 };
                 let flows = |_t: f64, y: &[f64; 2]| [y[0], 0.0, 0.0];
                 let mut yb = [self.y[Q + k], self.y[ZETA + k]];
@@ -481,12 +481,8 @@ impl Circulation {
                 let mut f = move |t: f64, y: &[f64; 4]| {
                     let fl = flows(t, y);
                     let dp = u(t, pv) - (y[0] - v_art_u) * e_art;
-                    [
-                        fl[0] - fl[1],
-                        fl[1] - fl[2],
-                        valve.flow_rate(y[2], y[3], dp, r_art, rho),
-                        valve.zeta_rate(y[3], dp),
-                    ]
+                    let [dq, dz] = valve.rates(y[2], y[3], dp, r_art, rho, form);
+                    [fl[0] - fl[1], fl[1] - fl[2], dq, dz]
                 };
                 let finish = |y0: &[f64; 4], y3: &[f64; 4], fi: &[f64; 3]| {
                     [

@@ -98,7 +98,9 @@ pub const Q0: usize = 46;
 pub const ZETA0: usize = 50;
 /// 0: inputs ramp over a step; 1: held at their set value (see the table entry).
 pub const INPUT_HOLD: usize = 54;
-pub const N_PARAMS: usize = 55;
+/// c in L dQ/dt = dp - R Q - B Q |Q| - c (dL/dt) Q (valve.rs): 0 the paper's, 1 momentum form.
+pub const VALVE_INERTANCE_FORM: usize = 55;
+pub const N_PARAMS: usize = 56;
 
 const RES: &str = "mmHg.s/mL";
 const COMP: &str = "mL/mmHg";
@@ -487,6 +489,13 @@ pub const PARAMS: [ParamDef; N_PARAMS] = [
         "how the pressure inputs run over a communication step, 0 or 1. 0: linear ramp from the value set at t with the slope of fmi2SetRealInputDerivatives; directional derivatives are d y(t+h) / d u(t+h) with u(t) fixed. 1: the value set is held over the step (input derivatives ignored); directional derivatives are d y(t+h) / d u for the held u (the master's [coupling] inputs = \"held\")",
         Between(0.0, 1.0),
     ),
+    p(
+        "valve_inertance_form",
+        0.0,
+        "1",
+        "c in the valve flow equation L dQ/dt = dp - R Q - B Q|Q| - c (dL/dt) Q, L = 2 pi rho / sqrt(A_eff) (issue 15). 0: the paper's L(zeta) dQ/dt (a closing valve adds (1/2) L' Q^2 of kinetic energy to the blood column); 0.5: the kinetic energy (1/2) L Q^2 changes only by the flow work and the Bernoulli loss; 1: momentum form d(L Q)/dt = dp - R Q - B Q|Q| (a closing valve dissipates (1/2) L' Q^2)",
+        Between(0.0, 1.0),
+    ),
 ];
 
 pub fn defaults() -> Vec<f64> {
@@ -510,6 +519,7 @@ mod tests {
         assert_eq!(PARAMS[Q0 + AORTIC].name, "Q_Aortic_0");
         assert_eq!(PARAMS[ZETA0 + PULMONARY].name, "zeta_Pulmonary_0");
         assert_eq!(PARAMS[INPUT_HOLD].name, "input_hold");
+        assert_eq!(PARAMS[VALVE_INERTANCE_FORM].name, "valve_inertance_form");
         for (k, v) in VALVES.iter().enumerate() {
             assert!(PARAMS[VALVE0 + 5 * k].name.starts_with(v));
         }

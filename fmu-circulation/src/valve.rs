@@ -3,8 +3,16 @@
 //!
 //!   s = (M_max - M_min) zeta + M_min,   A_eff = A_ref s / (1 - s)
 //!   L = 2 pi rho / sqrt(A_eff),         B = rho / (2 A_eff^2)          (SI, converted to mmHg, mL, s)
-//!   L dQ/dt = dp - R Q - B Q |Q|
+//!   L dQ/dt = dp - R Q - B Q |Q| - c (dL/dt) Q
 //!   dzeta/dt = (1 - zeta) K_o dp  if dp > 0,   zeta K_c dp  otherwise
+//!
+//! c is the circulation parameter `valve_inertance_form` (issue 15). c = 0 is the paper's (Mynard et
+//! al. 2012) L(zeta) dQ/dt: with K = (1/2) L Q^2 it gives dK/dt = Q dp - R Q^2 - B |Q|^3 + (1/2) L' Q^2,
+//! so a closing valve (L' > 0) adds kinetic energy to the blood column. c = 1/2 conserves it
+//! (dK/dt = Q dp - R Q^2 - B |Q|^3). c = 1 is the momentum form d(L Q)/dt = dp - R Q - B Q |Q|
+//! (dK/dt gets -(1/2) L' Q^2: the column's momentum is lost at the closing leaflets). With
+//! L = 2 pi rho / sqrt(A_eff) and A_eff = A_ref s / (1 - s): dL/dt / L = -(M_max - M_min) dzeta/dt /
+//! (2 s (1 - s)).
 //!
 //! No guard on small areas is needed: the flow equation is integrated implicitly.
 
@@ -76,6 +84,27 @@ impl ValveParams {
         let inv_l = area.sqrt() * (PA * 1e6 / (2.0 * std::f64::consts::PI * rho));
         let b_over_l = (0.5 * rho * 1e-12 / PA) * inv_area * inv_area * inv_l;
         (dp - r * q) * inv_l - b_over_l * q * q.abs()
+    }
+
+    /// (dL/dt) / L (1/s) when zeta moves at `zeta_rate`: -(M_max - M_min) zeta' / (2 s (1 - s)).
+    #[inline]
+    pub fn inertance_log_rate(&self, zeta: f64, zeta_rate: f64) -> f64 {
+        let z = zeta.clamp(0.0, 1.0);
+        let dm = self.m_max - self.m_min;
+        let s = dm * z + self.m_min;
+        -0.5 * dm * zeta_rate / (s * (1.0 - s))
+    }
+
+    /// The right-hand side of the block (dQ/dt, dzeta/dt) with the inertance-rate term of form c
+    /// (module comment): c = 0 gives exactly `flow_rate` (the paper's equation, bitwise).
+    #[inline]
+    pub fn rates(&self, q: f64, zeta: f64, dp: f64, r: f64, rho: f64, c: f64) -> [f64; 2] {
+        let dz = self.zeta_rate(zeta, dp);
+        let mut dq = self.flow_rate(q, zeta, dp, r, rho);
+        if c != 0.0 {
+            dq -= c * self.inertance_log_rate(zeta, dz) * q;
+        }
+        [dq, dz]
     }
 
     pub fn validate(&self, name: &str) -> Result<(), String> {
@@ -153,6 +182,85 @@ mod tests {
                 "{fast} vs {slow}"
             );
         }
+    }
+
+    /// d ln L / d zeta of `inertance_log_rate` against central differences of ln L from `coefficients`.
+    #[test]
+    fn inertance_log_rate_matches_finite_differences() {
+        let v = mitral();
+        for &z in &[0.02, 0.3, 0.7, 0.98] {
+            let d = 1e-6;
+            let ln_l = |z: f64| v.coefficients(z, 1060.0).l.ln();
+            let fd = (ln_l(z + d) - ln_l(z - d)) / (2.0 * d);
+            let exact = v.inertance_log_rate(z, 1.0);
+            assert!((exact / fd - 1.0).abs() < 1e-7, "zeta {z}: {exact} vs {fd}");
+        }
+    }
+
+    /// Energy and momentum balances of a closing mitral valve (issue 15), integrated independently of
+    /// the circulation's Radau by classical RK4 from an open valve carrying 300 mL/s against a held
+    /// reverse gradient of 10 mmHg for 0.15 s (zeta 1 -> 0.01, the flow reverses), with
+    /// W = int (Q dp - B |Q|^3) dt and M = int (dp - B Q |Q|) dt carried along, and the kinetic energy
+    /// K = (1/2) L Q^2, L from `coefficients`:
+    /// c = 1/2: K(T) - K(0) = W; c = 1: L Q (T) - L Q (0) = M; c = 0 (the paper's): K(T) - K(0) - W =
+    /// int (1/2) L' Q^2 dt > 0 (the closing valve adds energy), and c = 1 loses that much instead.
+    #[test]
+    fn closing_valve_energy_and_momentum_balances() {
+        let v = mitral();
+        let (rho, dp) = (1060.0, -10.0);
+        let run = |c: f64| {
+            let f = |y: [f64; 4]| {
+                let [dq, dz] = v.rates(y[0], y[1], dp, 0.0, rho, c);
+                let b = v.coefficients(y[1], rho).b;
+                [
+                    dq,
+                    dz,
+                    y[0] * dp - b * y[0].abs().powi(3),
+                    dp - b * y[0] * y[0].abs(),
+                ]
+            };
+            let mut y = [300.0, 1.0, 0.0, 0.0];
+            let h = 1e-5;
+            for _ in 0..15_000 {
+                let k1 = f(y);
+                let k2 = f(std::array::from_fn(|i| y[i] + 0.5 * h * k1[i]));
+                let k3 = f(std::array::from_fn(|i| y[i] + 0.5 * h * k2[i]));
+                let k4 = f(std::array::from_fn(|i| y[i] + h * k3[i]));
+                y = std::array::from_fn(|i| {
+                    y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+                });
+            }
+            y
+        };
+        let l0 = v.coefficients(1.0, rho).l;
+        let k0 = 0.5 * l0 * 300.0f64.powi(2);
+        let kin = |y: [f64; 4]| 0.5 * v.coefficients(y[1], rho).l * y[0] * y[0];
+        let half = run(0.5);
+        assert!(
+            half[1] < 0.02 && half[0] < 0.0,
+            "closed and reversed: {half:?}"
+        );
+        assert!(
+            ((kin(half) - k0) - half[2]).abs() < 1e-6 * k0,
+            "c = 1/2: dK {} vs W {}",
+            kin(half) - k0,
+            half[2]
+        );
+        let mom = run(1.0);
+        let lq = v.coefficients(mom[1], rho).l * mom[0] - l0 * 300.0;
+        assert!(
+            (lq - mom[3]).abs() < 1e-6 * l0 * 300.0,
+            "c = 1: d(LQ) {lq} vs M {}",
+            mom[3]
+        );
+        let paper = run(0.0);
+        let gain = kin(paper) - k0 - paper[2];
+        let loss = kin(mom) - k0 - mom[2];
+        eprintln!("K0 {k0:.1} mmHg mL; int (1/2) L' Q^2: paper +{gain:.2}, momentum {loss:.2}");
+        assert!(
+            gain > 1e-3 * k0 && loss < -1e-3 * k0,
+            "paper gains {gain}, momentum loses {loss} (K0 {k0})"
+        );
     }
 
     #[test]

@@ -39,10 +39,23 @@ def zeta_dot(par, zeta, dp):
     return (1 - zeta) * ko * dp if dp > 0 else zeta * kc * dp
 
 
+def dlnL_dzeta(par, zeta):
+    """d ln L / d zeta for L = 2 pi rho / sqrt(A): -(1/2) d ln A / d zeta, A = A_ref s / (1 - s)."""
+    _, m_max, m_min, _, _ = par
+    s = (m_max - m_min) * min(max(zeta, 0.0), 1.0) + m_min
+    return -0.5 * (m_max - m_min) * (1.0 / s + 1.0 / (1.0 - s))
+
+
 def rhs(P, p):
-    """p = (p_LV, p_RV, p_LA, p_RA) held over the interval."""
+    """p = (p_LV, p_RV, p_LA, p_RA) held over the interval. P["valve_inertance_form"] = c (default 0,
+    the paper's L dQ/dt) adds -c (dL/dt) Q to each valve's L dQ/dt (c = 1: d(L Q)/dt = ...)."""
     pLV, pRV, pLA, pRA = p
     rho = P["rho_Blood"]
+    c = P.get("valve_inertance_form", 0.0)
+
+    def qdot(name, L, B, Q, zeta, dp, R=0.0):
+        zd = zeta_dot(P[name], zeta, dp)
+        return (dp - R * Q - B * Q * abs(Q) - c * L * dlnL_dzeta(P[name], zeta) * zd * Q) / L
 
     def f(t, y):
         (VLV, VRV, VLA, VRA, VSA, VSV, VPA, VPV, QA, QP, QM, QT, zA, zP, zM, zT, _) = y
@@ -62,10 +75,10 @@ def rhs(P, p):
         return [
             QM - QA, QT - QP, QPV - QM, QSV - QT,
             QA - QSP, QSP - QSV, QP - QPP, QPP - QPV,
-            (dA - P["R_SysArt"] * QA - BA * QA * abs(QA)) / LA_,
-            (dP - P["R_PulArt"] * QP - BP * QP * abs(QP)) / LP,
-            (dM - BM * QM * abs(QM)) / LM,
-            (dT - BT * QT * abs(QT)) / LT,
+            qdot("Aortic", LA_, BA, QA, zA, dA, P["R_SysArt"]),
+            qdot("Pulmonary", LP, BP, QP, zP, dP, P["R_PulArt"]),
+            qdot("Mitral", LM, BM, QM, zM, dM),
+            qdot("Tricuspid", LT, BT, QT, zT, dT),
             zeta_dot(P["Aortic"], zA, dA), zeta_dot(P["Pulmonary"], zP, dP),
             zeta_dot(P["Mitral"], zM, dM), zeta_dot(P["Tricuspid"], zT, dT),
             QA - QP,

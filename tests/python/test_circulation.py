@@ -95,6 +95,24 @@ def test_fmpy_cosimulation_matches_independent_scipy_radau_over_10s():
     assert np.max(np.abs(r["V_total"] - PAPER["V_Tot"])) / PAPER["V_Tot"] < 1e-10
 
 
+@pytest.mark.parametrize("form", [0.5, 1.0])
+def test_valve_inertance_form_matches_independent_scipy_radau(form):
+    """valve_inertance_form = c adds -c (dL/dt) Q to L dQ/dt (1: momentum form d(L Q)/dt; issue 15):
+    the FMU against circ_reference.py's own equations over 3 beats, and the paper's form (c = 0)
+    differs from it (the term is not a no-op)."""
+    h, T = 5e-3, 3.6
+    t = np.round(np.arange(0, T + h / 2, h), 12)
+    r = simulate_fmu(FMU, fmi_type="CoSimulation", input=input_table(t), output=VOLUMES + ["Q_Mitral"],
+                     output_interval=h, stop_time=T, relative_tolerance=1e-10,
+                     start_values={"valve_inertance_form": form})
+    ref = solve_zoh(dict(PAPER, valve_inertance_form=form), t, waveform(t), rtol=1e-10, atol=1e-9)
+    paper = solve_zoh(PAPER, t, waveform(t), rtol=1e-10, atol=1e-9)
+    for i, n in enumerate(VOLUMES):
+        rel = np.max(np.abs(r[n] - ref[:, i]) / np.abs(ref[:, i]))
+        assert rel < 1e-6, f"c = {form}, {n}: max relative difference {rel:.2e}"
+    assert np.max(np.abs(paper[:, 0] - ref[:, 0])) > 0.1, "the form changes nothing"
+
+
 def test_rollback_is_bitwise_and_serialized_state_continues_identically(md, unzipped):
     a = Slave(md, unzipped, "a")
     a.run(0.45, 1e-3)  # into ejection: valves moving
