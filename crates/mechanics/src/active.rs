@@ -10,7 +10,7 @@
 //! The tangent is exact, including dT_a/dlambda: dS/dE = (g'(lambda) / lambda) (f0 f0)(x)(f0 f0) with
 //! g = T_a lambda^(-2m).
 
-use crate::tensor::{M3, T4, outer};
+use crate::tensor::{M3, T4, T6, outer, voigt};
 use nalgebra::Vector3;
 
 /// Parameters of eq:Sa (SI: Pa, s).
@@ -135,6 +135,33 @@ pub fn active_stress(tension: &Tension, form: ActiveForm, f0: &Vector3<f64>, c: 
     (ff * g, outer(&ff, &ff) * (dg / lam))
 }
 
+/// [`active_stress`] with the tangent in Voigt form (`want_k = false`: S only, tangent zero).
+pub fn active_stress6(
+    tension: &Tension,
+    form: ActiveForm,
+    f0: &Vector3<f64>,
+    c: &M3,
+    want_k: bool,
+) -> (M3, T6) {
+    let lam2 = (f0.transpose() * c * f0)[0];
+    let lam = lam2.sqrt();
+    let (t, dt) = match *tension {
+        Tension::None => return (M3::zeros(), T6::zeros()),
+        Tension::Constant(t) => (t, 0.0),
+        Tension::Transient { params, t, t_a } => params.tension(t, t_a, lam),
+    };
+    let (g, dg) = match form {
+        ActiveForm::Plain => (t, dt),
+        ActiveForm::OverLambdaSquared => (t / lam2, dt / lam2 - 2.0 * t / (lam2 * lam)),
+    };
+    let ff = f0 * f0.transpose();
+    if !want_k {
+        return (ff * g, T6::zeros());
+    }
+    let f6 = voigt(&ff);
+    (ff * g, f6 * f6.transpose() * (dg / lam))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -177,7 +204,11 @@ mod tests {
                     let f0: Vector3<f64> = r.column(0).into();
                     let f = random_f(&mut rng, 0.15);
                     let c = f.transpose() * f;
-                    let (_, tt) = active_stress(&tension, form, &f0, &c);
+                    let (sa, tt) = active_stress(&tension, form, &f0, &c);
+                    let (s6, t6) = active_stress6(&tension, form, &f0, &c, true);
+                    assert_eq!(s6, sa);
+                    assert_eq!(active_stress6(&tension, form, &f0, &c, false).0, sa);
+                    assert!((t6 - crate::tensor::t6_of_t4(&tt)).norm() <= 1e-12 * tt.norm());
                     let h = 1e-7;
                     for k in 0..3 {
                         for l in 0..3 {

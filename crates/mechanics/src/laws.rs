@@ -17,7 +17,9 @@
 //! The volumetric part is exposed separately ([`Volumetric`]) so that the averaged-nodal-pressure
 //! formulation can take it out of the element and apply it to nodal volume ratios instead.
 
-use crate::tensor::{M3, T4, dinv, outer, rotate4, sym_identity};
+use crate::tensor::{
+    M3, T4, T6, VOIGT, dinv, dinv6, outer, rotate4, rotation6, sym_identity, t6_of_t4, voigt,
+};
 
 /// Volumetric energy U(J) and its derivatives.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -62,6 +64,27 @@ impl Volumetric {
         let t = outer(&ci, &ci) * (j * du + j * j * ddu) + dinv(&ci) * (2.0 * j * du);
         (u, s, t)
     }
+    /// S of [`Self::stress_tangent`] alone (the same operations, so the same bits).
+    pub fn stress(&self, c: &M3) -> M3 {
+        let j = c.determinant().sqrt();
+        let ci = c
+            .try_inverse()
+            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let (_, du, _) = self.eval(j);
+        ci * (j * du)
+    }
+    /// (S, dS/dE) of [`Self::stress_tangent`] with the tangent in Voigt form.
+    pub fn stress_tangent6(&self, c: &M3) -> (M3, T6) {
+        let j = c.determinant().sqrt();
+        let ci = c
+            .try_inverse()
+            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let (_, du, ddu) = self.eval(j);
+        let s = ci * (j * du);
+        let c6 = voigt(&ci);
+        let t = c6 * c6.transpose() * (j * du + j * j * ddu) + dinv6(&ci, 2.0 * j * du);
+        (s, t)
+    }
 }
 
 /// A hyperelastic law: energy density per reference volume, S and dS/dE as functions of C.
@@ -72,6 +95,12 @@ pub trait Hyperelastic: Send + Sync {
     fn stress_tangent(&self, c: &M3, frame: &M3) -> (M3, T4);
     fn stress(&self, c: &M3, frame: &M3) -> M3 {
         self.stress_tangent(c, frame).0
+    }
+    /// (S, dS/dE) with the tangent in Voigt form ([`crate::tensor::T6`]; the laws' tangents have
+    /// the minor symmetries). The element kernel of `MechanicsProblem` uses this form.
+    fn stress_tangent6(&self, c: &M3, frame: &M3) -> (M3, T6) {
+        let (s, t) = self.stress_tangent(c, frame);
+        (s, t6_of_t4(&t))
     }
 }
 
@@ -150,6 +179,51 @@ impl Hyperelastic for Usyk {
         }
         (s, t)
     }
+    fn stress(&self, c: &M3, frame: &M3) -> M3 {
+        let (q, be) = self.q_and_be(c, frame);
+        let k = self.mu * self.alpha * (self.alpha * q).exp();
+        let sl = be * k;
+        let mut s = frame * sl * frame.transpose();
+        if let Some(v) = self.vol {
+            s += v.stress(c);
+        }
+        s
+    }
+    /// In Voigt form the local tangent is 2 alpha k (b o E)(x)(b o E) plus a diagonal (k b_ii on
+    /// the normal, k b_ij / 2 on the shear pairs); rotated, the first term is the outer product of
+    /// R (b o E) R^T and the second M diag M^T ([`crate::tensor::rotate6`]).
+    fn stress_tangent6(&self, c: &M3, frame: &M3) -> (M3, T6) {
+        let (q, be) = self.q_and_be(c, frame);
+        let k = self.mu * self.alpha * (self.alpha * q).exp();
+        let sl = be * k;
+        let mut s = frame * sl * frame.transpose();
+        let bg = voigt(&(frame * be * frame.transpose()));
+        let mut t = bg * bg.transpose() * (2.0 * self.alpha * k);
+        let m = rotation6(frame);
+        let d: [f64; 6] = std::array::from_fn(|a| {
+            let (i, j) = VOIGT[a];
+            if i == j {
+                k * self.b[i][i]
+            } else {
+                0.5 * k * self.b[i][j]
+            }
+        });
+        for r in 0..6 {
+            for cc in r..6 {
+                let v: f64 = (0..6).map(|a| m[(r, a)] * d[a] * m[(cc, a)]).sum();
+                t[(r, cc)] += v;
+                if cc != r {
+                    t[(cc, r)] += v;
+                }
+            }
+        }
+        if let Some(v) = self.vol {
+            let (sv, tv) = v.stress_tangent6(c);
+            s += sv;
+            t += tv;
+        }
+        (s, t)
+    }
 }
 
 /// Isochoric Neo-Hooke law (eq:NH) with optional volumetric term.
@@ -216,6 +290,41 @@ impl Hyperelastic for NeoHooke {
         }
         (s, t)
     }
+    fn stress(&self, c: &M3, _frame: &M3) -> M3 {
+        let j = c.determinant().sqrt();
+        let ci = c
+            .try_inverse()
+            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let i1 = c.trace();
+        let j23 = j.powf(-2.0 / 3.0);
+        let a = M3::identity() - ci * (i1 / 3.0);
+        let mut s = a * (self.mu * j23);
+        if let Some(v) = self.vol {
+            s += v.stress(c);
+        }
+        s
+    }
+    fn stress_tangent6(&self, c: &M3, _frame: &M3) -> (M3, T6) {
+        let j = c.determinant().sqrt();
+        let ci = c
+            .try_inverse()
+            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let i1 = c.trace();
+        let j23 = j.powf(-2.0 / 3.0);
+        let id = M3::identity();
+        let a = id - ci * (i1 / 3.0);
+        let mut s = a * (self.mu * j23);
+        let (a6, c6, i6) = (voigt(&a), voigt(&ci), voigt(&id));
+        let f = 2.0 * self.mu * j23;
+        let mut t =
+            (a6 * c6.transpose() + c6 * i6.transpose()) * (-f / 3.0) + dinv6(&ci, -f * i1 / 3.0);
+        if let Some(v) = self.vol {
+            let (sv, tv) = v.stress_tangent6(c);
+            s += sv;
+            t += tv;
+        }
+        (s, t)
+    }
 }
 
 /// The laws a region can carry.
@@ -251,6 +360,18 @@ impl Hyperelastic for Law {
         match self {
             Law::Usyk(l) => l.stress_tangent(c, frame),
             Law::NeoHooke(l) => l.stress_tangent(c, frame),
+        }
+    }
+    fn stress(&self, c: &M3, frame: &M3) -> M3 {
+        match self {
+            Law::Usyk(l) => l.stress(c, frame),
+            Law::NeoHooke(l) => l.stress(c, frame),
+        }
+    }
+    fn stress_tangent6(&self, c: &M3, frame: &M3) -> (M3, T6) {
+        match self {
+            Law::Usyk(l) => l.stress_tangent6(c, frame),
+            Law::NeoHooke(l) => l.stress_tangent6(c, frame),
         }
     }
 }
@@ -348,6 +469,17 @@ pub(crate) mod tests {
                 (s - s.transpose()).norm() < 1e-10 * scale_s,
                 "{name}: S symmetric"
             );
+            // the stress-only path gives the same bits; the Voigt tangent (the element kernel's,
+            // computed without the 9 x 9 rotation) is the 9 x 9 one's Voigt form to round-off
+            assert_eq!(
+                law.stress(&c, &frame),
+                s,
+                "{name}: stress() vs stress_tangent()"
+            );
+            let (s6, t6) = law.stress_tangent6(&c, &frame);
+            assert_eq!(s6, s, "{name}: stress_tangent6() S");
+            let d6 = (t6 - t6_of_t4(&t)).norm();
+            assert!(d6 < 1e-12 * scale_t, "{name}: Voigt tangent off by {d6:e}");
         }
         let (s0, _) = law.stress_tangent(&M3::identity(), &M3::identity());
         assert!(s0.norm() < 1e-12, "{name}: stress at identity {s0}");

@@ -18,11 +18,11 @@
 //! with Rayleigh damping D = alpha1 M + alpha2 K (alpha1 = 500 1/s, alpha2 = 0.005 s), K the
 //! internal-force tangent at the start of the step (so the step's residual has an exact tangent).
 
-use crate::active::{ActiveForm, ActiveParams, Tension, active_stress};
+use crate::active::{ActiveForm, ActiveParams, Tension, active_stress6};
 use crate::laws::{Hyperelastic, Law, Volumetric};
 use crate::linear::TangentSolver;
 use crate::surface::{Cavity, V3, area_vector, pos};
-use crate::tensor::{M3, tet_deformation_gradient, vec9};
+use crate::tensor::{M3, T6, VOIGT, tet_deformation_gradient};
 use fem::TetMesh;
 use fem::pattern::Pattern;
 use nalgebra::{SMatrix, SVector, Vector3};
@@ -648,11 +648,16 @@ impl MechanicsProblem {
             m.law
         };
         let frame = &self.frames[e];
-        let (mut s, mut tt) = law.stress_tangent(&c, frame);
+        // S alone when the tangent is not wanted (the residual); the tangent in Voigt form
+        let (mut s, mut tt) = if want_k {
+            law.stress_tangent6(&c, frame)
+        } else {
+            (law.stress(&c, frame), T6::zeros())
+        };
         let tension = self.tension(e, act);
         if tension != Tension::None {
             let f0: Vector3<f64> = frame.column(0).into();
-            let (sa, ta) = active_stress(&tension, self.cfg.active_form, &f0, &c);
+            let (sa, ta) = active_stress6(&tension, self.cfg.active_form, &f0, &c, want_k);
             s += sa;
             tt += ta;
         }
@@ -684,17 +689,29 @@ impl MechanicsProblem {
             }
         }
         if want_k {
-            let mut bm = SMatrix::<f64, 12, 9>::zeros();
+            // Voigt B: row (a, i) holds dE = sym(F^T (e_i (x) g_a)), dE_IJ = 1/2 (F_iI g_aJ +
+            // F_iJ g_aI), with the shear pairs doubled, so that dE : T : dE' = B T6 B'^T
+            let mut bm = SMatrix::<f64, 12, 6>::zeros();
             for a in 0..4 {
                 for i in 0..3 {
-                    // dE = sym(F^T (e_i (x) g_a)) : dE_IJ = 1/2 (F_iI g_aJ + F_iJ g_aI)
-                    let de = M3::from_fn(|ii, jj| {
-                        0.5 * (f[(i, ii)] * gv[a][jj] + f[(i, jj)] * gv[a][ii])
-                    });
-                    bm.set_row(3 * a + i, &vec9(&de).transpose());
+                    for (col, &(ii, jj)) in VOIGT.iter().enumerate() {
+                        bm[(3 * a + i, col)] = if ii == jj {
+                            f[(i, ii)] * gv[a][ii]
+                        } else {
+                            f[(i, ii)] * gv[a][jj] + f[(i, jj)] * gv[a][ii]
+                        };
+                    }
                 }
             }
-            ke = bm * tt * bm.transpose() * v;
+            // B T6 B^T is symmetric (the laws' tangents have the major symmetry)
+            let tb = tt * bm.transpose();
+            for r in 0..12 {
+                for cc in r..12 {
+                    let x = (0..6).map(|q| bm[(r, q)] * tb[(q, cc)]).sum::<f64>() * v;
+                    ke[(r, cc)] = x;
+                    ke[(cc, r)] = x;
+                }
+            }
             for a in 0..4 {
                 let sga = s * gv[a];
                 for b in 0..4 {

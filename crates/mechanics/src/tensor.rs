@@ -62,3 +62,61 @@ pub fn rotate4(r: &M3, t_loc: &T4) -> T4 {
     let q = SMatrix::<f64, 9, 9>::from_fn(|row, col| r[(row / 3, col / 3)] * r[(row % 3, col % 3)]);
     q * t_loc * q.transpose()
 }
+
+/// A fourth-order tensor with the minor and major symmetries in Voigt form:
+/// `T6[(a, b)] = T_IJKL` for a = (I, J), b = (K, L) in the order [`VOIGT`].
+pub type T6 = SMatrix<f64, 6, 6>;
+pub type V6 = SVector<f64, 6>;
+
+/// Voigt order of the symmetric index pairs: 11, 22, 33, 12, 23, 13.
+pub const VOIGT: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2)];
+
+/// Entries of a symmetric matrix in [`VOIGT`] order (no shear factor).
+pub fn voigt(a: &M3) -> V6 {
+    V6::from_fn(|r, _| a[VOIGT[r]])
+}
+
+/// The Voigt form of a 9 x 9 tensor with minor symmetries (reads one representative entry).
+pub fn t6_of_t4(t: &T4) -> T6 {
+    T6::from_fn(|r, c| {
+        let ((i, j), (k, l)) = (VOIGT[r], VOIGT[c]);
+        t[(3 * i + j, 3 * k + l)]
+    })
+}
+
+/// The [`VOIGT`] form of d(C^{-1})/dC on symmetric increments ([`dinv`]) times `s`:
+/// -s/2 (Ci_IK Ci_JL + Ci_IL Ci_JK).
+pub fn dinv6(ci: &M3, s: f64) -> T6 {
+    let mut t = T6::zeros();
+    for r in 0..6 {
+        let (i, j) = VOIGT[r];
+        for c in r..6 {
+            let (k, l) = VOIGT[c];
+            let v = -0.5 * s * (ci[(i, k)] * ci[(j, l)] + ci[(i, l)] * ci[(j, k)]);
+            t[(r, c)] = v;
+            t[(c, r)] = v;
+        }
+    }
+    t
+}
+
+/// Rotation of a Voigt tensor from the local basis R (columns f0, s0, n0) to global,
+/// T6 = M T6_loc M^T with (M X_loc)_IJ = (R X_loc R^T)_IJ on Voigt vectors of symmetric X
+/// (the 6 x 6 form of [`rotate4`] for tensors with the minor symmetries).
+pub fn rotate6(r: &M3, t_loc: &T6) -> T6 {
+    let m = rotation6(r);
+    m * t_loc * m.transpose()
+}
+
+/// The matrix M of [`rotate6`]: column b = (a, c) holds R_Ia R_Jc + R_Ic R_Ja (a != c) or
+/// R_Ia R_Ja (a == c) in row (I, J).
+pub fn rotation6(r: &M3) -> T6 {
+    T6::from_fn(|row, col| {
+        let ((i, j), (a, c)) = (VOIGT[row], VOIGT[col]);
+        if a == c {
+            r[(i, a)] * r[(j, a)]
+        } else {
+            r[(i, a)] * r[(j, c)] + r[(i, c)] * r[(j, a)]
+        }
+    })
+}
