@@ -289,6 +289,13 @@ impl FmuModel for HeartFmu {
         Ok(())
     }
 
+    fn terminate(&mut self, _ctx: &Context) -> Result<(), String> {
+        match &self.heart {
+            Some(h) => h.write_timings(),
+            None => Ok(()),
+        }
+    }
+
     fn get_real(&self, vr: u32) -> Result<f64, String> {
         if let Some(i) = Self::p_index(vr) {
             return Ok(self.p[i]);

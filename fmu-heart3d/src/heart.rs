@@ -322,6 +322,54 @@ impl Heart {
         Ok(())
     }
 
+    /// Write the four-chamber body's cost split to `timings.csv` in its output folder (the 3D
+    /// LV writes its own, `SolidLv::write_timings`): initialization, step solves and dV/dp
+    /// requests (wall, s) with the step solver's assembly / factorization / GMRES (triangular
+    /// solves included) split and counters, field output, and the process's peak resident
+    /// memory so far. Called at fmi2Terminate; no-op without a body or output folder.
+    pub fn write_timings(&self) -> Result<(), String> {
+        let Some(b) = &self.body else { return Ok(()) };
+        let b = b
+            .lock()
+            .map_err(|_| "four-chamber solver poisoned".to_string())?;
+        let Some(dir) = &b.spec.output else {
+            return Ok(());
+        };
+        let (t, c) = (&b.timings, &b.stepper.counters);
+        let peak_mb = crate::solid::output::peak_rss_mb();
+        let mut out = String::from("quantity,value\n");
+        for (k, v) in [
+            ("init_s", t.init_s),
+            ("activation_s", t.activation_s),
+            ("unloading_s", t.unloading_s),
+            ("steps", t.steps as f64),
+            ("step_s", t.step_s),
+            ("dvdp_requests", t.dvdp_requests as f64),
+            ("dvdp_s", t.dvdp_s),
+            ("solver_solves", c.solves as f64),
+            ("solver_newton_iterations", c.iterations as f64),
+            ("solver_assemblies", c.assemblies as f64),
+            ("solver_residuals", c.residuals as f64),
+            ("solver_factorizations", c.factorizations as f64),
+            ("solver_gmres_products", c.gmres_products as f64),
+            ("solver_halvings", c.halvings as f64),
+            ("solver_assembly_s", c.assembly_s),
+            ("solver_factorization_s", c.factor_s),
+            ("solver_krylov_s", c.krylov_s),
+            (
+                "solver_other_s",
+                t.step_s + t.dvdp_s - c.assembly_s - c.factor_s - c.krylov_s,
+            ),
+            ("output_s", b.fields.output_s),
+            ("peak_rss_MB", peak_mb),
+        ] {
+            out.push_str(&format!("{k},{v}\n"));
+        }
+        std::fs::create_dir_all(dir)
+            .and_then(|_| std::fs::write(dir.join("timings.csv"), out))
+            .map_err(|e| format!("writing {}: {e}", dir.join("timings.csv").display()))
+    }
+
     /// Long-axis shortening of the 3D LV (mm, `SolidLv::long_axis_shortening`); 0 without one.
     pub fn long_axis_shortening(&self) -> f64 {
         match (&self.solid, &self.state.solid) {

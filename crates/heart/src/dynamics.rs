@@ -110,7 +110,11 @@ impl Default for StepOptions {
 pub struct Counters {
     pub solves: usize,
     pub iterations: usize,
+    /// residual + tangent evaluations of G, K_G
     pub assemblies: usize,
+    /// evaluations of G alone: start candidates, and the iterates of further tries that are
+    /// expected to converge (their tangent is made only if dV/dp is asked for)
+    pub residuals: usize,
     pub factorizations: usize,
     pub gmres_products: usize,
     /// Newton steps halved (inverted element or wild divergence)
@@ -136,8 +140,8 @@ struct Start {
 struct Last {
     p: Vec<f64>,
     u: Vec<f64>,
-    /// K_G at u (Dirichlet applied)
-    kv: Vec<f64>,
+    /// K_G at u (Dirichlet applied); None: not made yet (made when dV/dp is asked for)
+    kv: Option<Vec<f64>>,
     /// du/dp_l (m/Pa) at u
     dudp: Option<Vec<Vec<f64>>>,
 }
@@ -364,22 +368,31 @@ impl Stepper {
         let vf_off = (0..nd)
             .map(|i| (1.0 - af) * v_off[i] + af * from.v[i])
             .collect();
-        let r_n = if af != 0.0 {
-            let t0 = Instant::now();
-            let mut r = prob.residual(&from.u, &from.loads)?;
-            self.counters.assembly_s += t0.elapsed().as_secs_f64();
-            r.iter_mut().for_each(|x| *x *= af);
-            Some(r)
-        } else {
-            None
-        };
+        // K_0 (alpha2 != 0) comes with the residual without the pressures at u_n; R(u_n) is that
+        // plus the pressure loads, so one element pass gives both
+        let mut r0 = None;
         let k0 = if self.opts.alpha2 != 0.0 {
             let t0 = Instant::now();
             let l0 = Loads {
                 pressures: vec![0.0; from.loads.pressures.len()],
                 activation: from.loads.activation.clone(),
             };
-            let mut k0 = prob.tangent_raw(&from.u, &l0)?.1;
+            let (r, mut k0) = prob.tangent_raw(&from.u, &l0)?;
+            if af != 0.0 {
+                let mut r = self.compress(&r);
+                for (k, &p) in from.loads.pressures.iter().enumerate() {
+                    if p != 0.0 {
+                        let f = self.pressure_load(prob, k, &from.u);
+                        r.iter_mut().zip(&f).for_each(|(a, b)| *a += p * b);
+                    }
+                }
+                for (d, fx) in self.fixed3.iter().enumerate() {
+                    if *fx {
+                        r[d] = 0.0;
+                    }
+                }
+                r0 = Some(r);
+            }
             if self.blk == 4 {
                 // ANP: the element (isochoric) part only, as MechanicsProblem::newmark_step
                 let pat = prob.pattern();
@@ -395,6 +408,18 @@ impl Stepper {
             }
             self.counters.assembly_s += t0.elapsed().as_secs_f64();
             Some(k0)
+        } else {
+            None
+        };
+        let r_n = if af != 0.0 {
+            let t0 = Instant::now();
+            let mut r = match r0 {
+                Some(r) => r,
+                None => prob.residual(&from.u, &from.loads)?,
+            };
+            self.counters.assembly_s += t0.elapsed().as_secs_f64();
+            r.iter_mut().for_each(|x| *x *= af);
+            Some(r)
         } else {
             None
         };
@@ -493,18 +518,42 @@ impl Stepper {
         Ok((r, kv))
     }
 
-    /// |G(u)| without the tangent (for choosing a start).
-    fn residual_norm(
+    /// G(u) without the tangent (for choosing a start, and for iterates expected to converge).
+    fn residual_g(
         &mut self,
         prob: &MechanicsProblem,
         u: &[f64],
         loads: &Loads,
-    ) -> std::result::Result<f64, Error> {
+    ) -> std::result::Result<Vec<f64>, Error> {
         let t0 = Instant::now();
         let mut r = prob.residual(u, loads)?;
         self.add_inertia(prob, u, &mut r);
+        self.counters.residuals += 1;
         self.counters.assembly_s += t0.elapsed().as_secs_f64();
-        Ok(norm(&r))
+        if r.iter().any(|x| !x.is_finite()) {
+            return Err(Error::NonFinite);
+        }
+        Ok(r)
+    }
+
+    /// G(u), and K_G(u) unless `lazy` and |G(u)| <= tol (then K_G is made only when needed).
+    #[allow(clippy::type_complexity)]
+    fn evaluate(
+        &mut self,
+        prob: &MechanicsProblem,
+        u: &[f64],
+        loads: &Loads,
+        lazy: bool,
+        tol: f64,
+    ) -> std::result::Result<(Vec<f64>, Option<Vec<f64>>), Error> {
+        if lazy {
+            let r = self.residual_g(prob, u, loads)?;
+            if norm(&r) <= tol {
+                return Ok((r, None));
+            }
+        }
+        let (r, kv) = self.system(prob, u, loads)?;
+        Ok((r, Some(kv)))
     }
 
     /// Factor K_G: LDL^T of its symmetric part, the general LU if that breaks down.
@@ -693,13 +742,18 @@ impl Stepper {
         self.counters.solves += 1;
         let p = &loads.pressures;
         let tol = self.tolerance(p);
+        // A further try of a step (other pressures) usually converges at its start or after one
+        // update, and is usually accepted, so that nothing asks for its tangent: its iterates
+        // get G first and K_G only when they have not converged (the first try of a step is
+        // followed by a dV/dp request, which needs K_G at its solution)
+        let lazy = self.last.is_some();
         let mut cands = self.guesses(from, h, p);
         let mut u = if cands.len() == 1 {
             cands.pop().unwrap()
         } else {
             let mut best: Option<(Vec<f64>, f64)> = None;
             for g in cands {
-                match self.residual_norm(prob, &g, loads) {
+                match self.residual_g(prob, &g, loads).map(|r| norm(&r)) {
                     Ok(n) if n.is_finite() && best.as_ref().is_none_or(|b| n < b.1) => {
                         best = Some((g, n))
                     }
@@ -709,11 +763,11 @@ impl Stepper {
             }
             best.map(|b| b.0).unwrap_or_else(|| from.u.clone())
         };
-        let (mut r, mut kv) = match self.system(prob, &u, loads) {
+        let (mut r, mut kv) = match self.evaluate(prob, &u, loads, lazy, tol) {
             Ok(x) => x,
             Err(Error::Inverted { .. } | Error::NonFinite) => {
                 u = from.u.clone();
-                self.system(prob, &u, loads)?
+                self.evaluate(prob, &u, loads, lazy, tol)?
             }
             Err(e) => return Err(e),
         };
@@ -731,12 +785,16 @@ impl Stepper {
             let hmax = history.iter().fold(0.0f64, |a, &b| a.max(b));
             let eta = (rn / hmax).min(1e-4);
             let b: Vec<f64> = r.iter().map(|x| -x).collect();
-            let du = self.linear_solve(prob, &kv, &b, (eta * rn).max(0.1 * tol))?;
+            let k = match kv.take() {
+                Some(k) => k,
+                None => self.system(prob, &u, loads)?.1,
+            };
+            let du = self.linear_solve(prob, &k, &b, (eta * rn).max(0.1 * tol))?;
             let mut alpha = 1.0;
             let mut accepted = None;
             for _ in 0..=self.opts.max_halvings {
                 let ut: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + alpha * b).collect();
-                match self.system(prob, &ut, loads) {
+                match self.evaluate(prob, &ut, loads, lazy, tol) {
                     Ok((rt, kt)) => {
                         let rtn = norm(&rt);
                         if rtn < 1e8 * history[0].max(self.opts.atol) {
@@ -813,6 +871,16 @@ impl Stepper {
                 "dV/dp: the state is not the last converged step".into(),
             ));
         }
+        let mut last = last;
+        if last.kv.is_none() {
+            match self.system(prob, &end.u, &end.loads) {
+                Ok((_, k)) => last.kv = Some(k),
+                Err(e) => {
+                    self.last = Some(last);
+                    return Err(e);
+                }
+            }
+        }
         let n = self.cavities.len();
         let s = 1.0 - self.alpha_f;
         let grads: Vec<Vec<f64>> = self
@@ -834,7 +902,7 @@ impl Stepper {
                     .map(|x| -s * x)
                     .collect();
                 let tol = 1e-11 * norm(&b);
-                let x = self.linear_solve(prob, &last.kv, &b, tol)?;
+                let x = self.linear_solve(prob, last.kv.as_ref().unwrap(), &b, tol)?;
                 for k in 0..n {
                     out[k][l] = dot(&grads[k], &x);
                 }

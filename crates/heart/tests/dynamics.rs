@@ -214,3 +214,53 @@ fn step_dvdp_against_fd(formulation: Formulation, alpha2: f64, label: &str) {
     assert!(c[0][0] > 0.0 && c[0][1].abs() > 0.0);
     assert!(err < 1e-6 * scale, "max |exact - fd| {err:e} of {scale:e}");
 }
+
+/// A further try of a step gets G first and its tangent only when dV/dp is asked for (the lazy
+/// K_G of `Stepper::step`): dV/dp after a retry at p0 equals that of a first try at p0 by a fresh
+/// stepper, and the retry made fewer tangents than its Newton iterates plus one.
+#[test]
+fn dvdp_after_a_lazy_retry_matches_a_first_try() {
+    let dy = Dynamics {
+        alpha2: 0.005,
+        ..Default::default()
+    };
+    let mut prob = common::problem_with(common::block_with_holes(), dy);
+    let opts = StepOptions {
+        alpha2: 0.005,
+        rtol: 1e-12,
+        atol: 1e-16,
+        ..Default::default()
+    };
+    let state = prob.save_state();
+    let h = 1e-3;
+    let p0 = [1000.0, 1500.0, 2000.0, 2500.0];
+    let mut fresh = Stepper::new(&mut prob, &surfaces(), opts).unwrap();
+    let end0 = fresh.step(&prob, &state, h, &loads(p0)).unwrap().state;
+    let c0 = fresh.dvolume_dpressure(&prob, &end0).unwrap();
+    let mut st = Stepper::new(&mut prob, &surfaces(), opts).unwrap();
+    let first = st
+        .step(&prob, &state, h, &loads(p0.map(|v| v * 1.01)))
+        .unwrap()
+        .state;
+    st.dvolume_dpressure(&prob, &first).unwrap();
+    let before = st.counters;
+    let info = st.step(&prob, &state, h, &loads(p0)).unwrap();
+    let retry = st.counters;
+    assert!(retry.residuals > before.residuals, "{retry:?}");
+    assert!(
+        retry.assemblies - before.assemblies <= info.iterations,
+        "retry: {} tangents for {} iterations",
+        retry.assemblies - before.assemblies,
+        info.iterations
+    );
+    assert!(rel(&info.state.u, &end0.u) < 1e-9);
+    let c = st.dvolume_dpressure(&prob, &info.state).unwrap();
+    let scale = c0.iter().flatten().fold(0.0f64, |a, b| a.max(b.abs()));
+    let err = c
+        .iter()
+        .flatten()
+        .zip(c0.iter().flatten())
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    eprintln!("lazy retry: dV/dp max difference {err:e} of {scale:e}; {retry:?}");
+    assert!(err < 1e-7 * scale, "{err:e} of {scale:e}");
+}

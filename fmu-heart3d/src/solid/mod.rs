@@ -757,6 +757,7 @@ fn add_counters(acc: &Counters, now: &Counters, before: &Counters) -> Counters {
         solves: acc.solves + now.solves - before.solves,
         iterations: acc.iterations + now.iterations - before.iterations,
         assemblies: acc.assemblies + now.assemblies - before.assemblies,
+        residuals: acc.residuals + now.residuals - before.residuals,
         factorizations: acc.factorizations + now.factorizations - before.factorizations,
         gmres_products: acc.gmres_products + now.gmres_products - before.gmres_products,
         halvings: acc.halvings + now.halvings - before.halvings,

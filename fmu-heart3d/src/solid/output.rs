@@ -63,6 +63,8 @@ impl Writer {
         Ok(())
     }
 
+    /// The chamber's cost split and counters; `peak_rss_MB`: the process's peak resident memory
+    /// when written (the FMU is freed at the end of the run).
     pub fn write_timings(&self, t: &Timings) -> std::io::Result<()> {
         let mut f = std::fs::File::create(self.dir.join("timings.csv"))?;
         writeln!(f, "quantity,value")?;
@@ -71,6 +73,8 @@ impl Writer {
             ("steps", t.steps as f64),
             ("newton_iterations", t.newton_iterations as f64),
             ("step_assemblies", a.assemblies as f64),
+            ("step_residuals", a.residuals as f64),
+            ("dvdp_assemblies", b.assemblies as f64),
             ("step_factorizations", a.factorizations as f64),
             ("step_gmres_products", a.gmres_products as f64),
             ("step_halvings", a.halvings as f64),
@@ -91,6 +95,7 @@ impl Writer {
             ("state_copy_s", t.state_copy_s),
             ("output_s", t.output_s),
             ("init_s", t.init_s),
+            ("peak_rss_MB", peak_rss_mb()),
         ] {
             writeln!(f, "{k},{v}")?;
         }
@@ -178,4 +183,16 @@ pub fn fibre_strain_stress(lv: &SolidLv, st: &State) -> (Vec<f64>, Vec<f64>) {
         sff.push(s_ff);
     }
     (eff, sff)
+}
+
+/// Peak resident memory of this process so far (MB; Linux `VmHWM`, NaN elsewhere).
+pub fn peak_rss_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
 }
