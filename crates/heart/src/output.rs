@@ -89,15 +89,8 @@ pub fn second_piola(law: &Law, c: &M3, frame: &M3) -> M3 {
         None => M3::zeros(),
     };
     match law {
-        Law::Usyk(l) => {
-            // S^loc = mu alpha e^{alpha Q} (b o E^loc), E^loc = R^T E R (eq:usyk)
-            let e = (c - M3::identity()) * 0.5;
-            let el = frame.transpose() * e * frame;
-            let be = M3::from_fn(|i, j| l.b[i][j] * el[(i, j)]);
-            let q = be.component_mul(&el).sum();
-            let k = l.mu * l.alpha * (l.alpha * q).exp();
-            frame * (be * k) * frame.transpose() + vol(&l.vol)
-        }
+        // S^loc = mu alpha e^{alpha Q} (b o E^loc), E^loc = R^T E R (eq:usyk; tension-only terms too)
+        Law::Usyk(l) => l.second_piola(c, frame),
         Law::NeoHooke(l) => {
             // S = mu J^{-2/3} (I - I1/3 C^{-1}) (eq:NH)
             let j = c.determinant().sqrt();

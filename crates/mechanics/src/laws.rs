@@ -7,6 +7,11 @@
 //!   S^loc = mu alpha e^{alpha Q} (b o E^loc)  (Hadamard product),
 //!   dS^loc/dE^loc = mu alpha e^{alpha Q} (2 alpha (b o E)(x)(b o E) + diag(b)),
 //!   volumetric: S = kappa ln J C^{-1},  dS/dE = kappa C^{-1}(x)C^{-1} + 2 kappa ln J dC^{-1}/dC.
+//! **Tension-only normal terms** (issue 15, not in the paper): with `tension_only[i]` set, the diagonal
+//! term b_ii E_ii^2 of Q becomes b_ii <E_ii>^2 (<x> = max(x, 0)), the Holzapfel-Ogden idea that fibres
+//! (and sheets) bear load only when stretched: the law is then as soft in fibre shortening as the
+//! remaining terms allow. W and S stay continuous (S_ii ~ <E_ii>), the tangent jumps at E_ii = 0;
+//! everywhere else it is the same formula with b_ii = 0 where E_ii < 0. All false is eq:usyk.
 //! Guccione (Land et al. 2015) is the special case mu = C, alpha = 1, b_ss = b_nn = b_ns = b_t,
 //! b_fs = b_fn. Scar tissue (paper section "Modeling of ablation scars"): b_ff = b_ss = b_nn = 1,
 //! b_fs = b_fn = b_ns = 0.5, mu x2, alpha x5.
@@ -112,6 +117,8 @@ pub struct Usyk {
     /// b as a symmetric matrix in the (f, s, n) basis.
     pub b: [[f64; 3]; 3],
     pub vol: Option<Volumetric>,
+    /// Diagonal terms (f, s, n) of Q that act only in tension (module comment); all false: eq:usyk.
+    pub tension_only: [bool; 3],
 }
 
 impl Usyk {
@@ -123,6 +130,14 @@ impl Usyk {
             alpha,
             b: [[ff, fs, fnn], [fs, ss, ns], [fnn, ns, nn]],
             vol: Some(Volumetric::LogSquared { kappa }),
+            tension_only: [false; 3],
+        }
+    }
+    /// The same law with the diagonal terms of `mask` (f, s, n) acting only in tension.
+    pub fn with_tension_only(&self, mask: [bool; 3]) -> Self {
+        Self {
+            tension_only: mask,
+            ..*self
         }
     }
     /// Myocardium of tab:PassiveMech (ventricles and atria): mu = 325.56 Pa, alpha = 22,
@@ -142,23 +157,46 @@ impl Usyk {
     pub fn deviatoric_part(&self) -> Self {
         Self { vol: None, ..*self }
     }
-    fn q_and_be(&self, c: &M3, frame: &M3) -> (f64, M3) {
+    /// (Q, b o E^loc, the b in effect at this strain: b_ii = 0 where a tension-only E_ii < 0).
+    fn q_and_be(&self, c: &M3, frame: &M3) -> (f64, M3, [[f64; 3]; 3]) {
         let e = (c - M3::identity()) * 0.5;
         let el = frame.transpose() * e * frame;
-        let be = M3::from_fn(|i, j| self.b[i][j] * el[(i, j)]);
+        let mut b = self.b;
+        for i in 0..3 {
+            if self.tension_only[i] && el[(i, i)] < 0.0 {
+                b[i][i] = 0.0;
+            }
+        }
+        let be = M3::from_fn(|i, j| b[i][j] * el[(i, j)]);
         let q = be.component_mul(&el).sum();
-        (q, be)
+        (q, be, b)
+    }
+    /// S alone (no tangent), for outputs.
+    pub fn second_piola(&self, c: &M3, frame: &M3) -> M3 {
+        let (q, be, _) = self.q_and_be(c, frame);
+        let k = self.mu * self.alpha * (self.alpha * q).exp();
+        let s = frame * (be * k) * frame.transpose();
+        match self.vol {
+            Some(v) => {
+                let j = c.determinant().sqrt();
+                let ci = c
+                    .try_inverse()
+                    .unwrap_or_else(|| M3::from_element(f64::NAN));
+                s + ci * (j * v.eval(j).1)
+            }
+            None => s,
+        }
     }
 }
 
 impl Hyperelastic for Usyk {
     fn energy(&self, c: &M3, frame: &M3) -> f64 {
-        let (q, _) = self.q_and_be(c, frame);
+        let (q, _, _) = self.q_and_be(c, frame);
         let w = 0.5 * self.mu * ((self.alpha * q).exp() - 1.0);
         w + self.vol.map_or(0.0, |v| v.eval(c.determinant().sqrt()).0)
     }
     fn stress_tangent(&self, c: &M3, frame: &M3) -> (M3, T4) {
-        let (q, be) = self.q_and_be(c, frame);
+        let (q, be, b) = self.q_and_be(c, frame);
         let k = self.mu * self.alpha * (self.alpha * q).exp();
         let sl = be * k;
         let mut tl = outer(&be, &be) * (2.0 * self.alpha * k);
@@ -166,8 +204,8 @@ impl Hyperelastic for Usyk {
             for j in 0..3 {
                 // B_ijkl = b_ij (on symmetric increments: b_ij I_ijkl)
                 let r = 3 * i + j;
-                tl[(r, r)] += 0.5 * k * self.b[i][j];
-                tl[(r, 3 * j + i)] += 0.5 * k * self.b[i][j];
+                tl[(r, r)] += 0.5 * k * b[i][j];
+                tl[(r, 3 * j + i)] += 0.5 * k * b[i][j];
             }
         }
         let mut s = frame * sl * frame.transpose();
@@ -491,6 +529,65 @@ pub(crate) mod tests {
         check_law(&Usyk::myocardium(), "usyk", 0.15);
         check_law(&Usyk::myocardium().deviatoric_part(), "usyk-dev", 0.15);
     }
+    /// The tension-only variants (issue 15) pass the same checks; the random F of `check_law` put the
+    /// fibre strain on both sides of 0 (counted), so both branches are differentiated.
+    #[test]
+    fn usyk_tension_only_passes_law_checks() {
+        for mask in [
+            [true, false, false],
+            [true, true, false],
+            [true, true, true],
+        ] {
+            let law = Usyk::myocardium().with_tension_only(mask);
+            check_law(&law, &format!("usyk tension-only {mask:?}"), 0.15);
+            check_law(&law.deviatoric_part(), "usyk tension-only dev", 0.15);
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let (mut neg, mut pos) = (0, 0);
+        for _ in 0..20 {
+            let frame = random_rotation(&mut rng);
+            let f = random_f(&mut rng, 0.15);
+            let el = frame.transpose() * (f.transpose() * f - M3::identity()) * frame * 0.5;
+            if el[(0, 0)] < 0.0 { neg += 1 } else { pos += 1 }
+        }
+        assert!(
+            neg >= 3 && pos >= 3,
+            "E_ff < 0 in {neg}, > 0 in {pos} of 20 trials"
+        );
+    }
+
+    /// Closed forms in the fibre frame (identity frame, no volumetric term): uniaxial F = diag(l, 1, 1)
+    /// gives E_ff = (l^2 - 1)/2 and W = mu/2 (exp(alpha b_ff E_ff^2) - 1) for eq:usyk on both sides, but
+    /// 0 in fibre shortening (l < 1) for the fibre-tension-only law, and the same as eq:usyk in
+    /// stretch; the stress S_ff is continuous through E_ff = 0 (0 on both sides).
+    #[test]
+    fn tension_only_fibre_term_vanishes_in_fibre_shortening() {
+        let usyk = Usyk::myocardium().deviatoric_part();
+        let tens = usyk.with_tension_only([true, false, false]);
+        let id = M3::identity();
+        for l in [0.8, 0.95, 1.05, 1.2] {
+            let f = M3::from_diagonal(&nalgebra::Vector3::new(l, 1.0, 1.0));
+            let c = f.transpose() * f;
+            let e: f64 = 0.5 * (l * l - 1.0);
+            let w = 0.5 * usyk.mu * ((usyk.alpha * e * e).exp() - 1.0);
+            assert!((usyk.energy(&c, &id) - w).abs() < 1e-12 * w.max(1.0));
+            let wt = tens.energy(&c, &id);
+            if l < 1.0 {
+                assert_eq!(wt, 0.0);
+                assert_eq!(tens.second_piola(&c, &id).norm(), 0.0);
+            } else {
+                assert!((wt - w).abs() < 1e-12 * w);
+            }
+            // S alone equals the S of stress_tangent
+            let (s, _) = tens.stress_tangent(&c, &id);
+            assert!((tens.second_piola(&c, &id) - s).norm() < 1e-12 * s.norm().max(1.0));
+        }
+        for d in [-1e-9, 1e-9] {
+            let f = M3::from_diagonal(&nalgebra::Vector3::new(1.0 + d, 1.0, 1.0));
+            assert!(tens.stress(&(f.transpose() * f), &id).norm() < 1e-3);
+        }
+    }
+
     #[test]
     fn usyk_scar_passes_law_checks() {
         check_law(&Usyk::scar(), "scar", 0.08);

@@ -47,6 +47,8 @@ fn tangent_matches_finite_differences_of_residual() {
     for formulation in [Formulation::P1, Formulation::AveragedNodalPressure] {
         for law in [
             Law::Usyk(Usyk::myocardium()),
+            // issue 15's fibre- and sheet-tension-only variant (strains of both signs here)
+            Law::Usyk(Usyk::myocardium().with_tension_only([true, true, false])),
             Law::NeoHooke(NeoHooke::new(2e3, 5e4)),
         ] {
             let p = small_box(formulation, law);

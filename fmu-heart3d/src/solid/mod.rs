@@ -58,6 +58,9 @@ pub struct SolidTable {
     pub kappa: Option<f64>,
     /// stiffness mu (Pa) of eq:usyk for the myocardium (tab:PassiveMech 325.56 Pa)
     pub mu: Option<f64>,
+    /// which diagonal terms of eq:usyk's Q act only in tension (mechanics::laws, issue 15): "none"
+    /// (eq:usyk, the paper), "f" (fibre), "fs" (fibre and in-plane cross-fibre), "fsn" (all three)
+    pub tension_only: Option<String>,
     /// eq:Sa peak tension (Pa), tab:ActiveTension LV 450 kPa
     pub S_peak: Option<f64>,
     pub activation_onset: Option<f64>,
@@ -103,6 +106,8 @@ pub struct SolidSpec {
     pub kappa: f64,
     /// eq:usyk mu of the myocardium (Pa); the scar keeps tab:PassiveMech's 2 x 325.56 Pa
     pub mu: f64,
+    /// the myocardium's tension-only diagonal terms (f, s, n) of Q; all false: eq:usyk
+    pub tension_only: [bool; 3],
     pub active: ActiveParams,
     pub activation: [f64; 3],
     /// Some: eikonal activation from endocardial sites (then `activation[2]` is unused)
@@ -129,6 +134,7 @@ impl Default for SolidSpec {
             formulation: Formulation::P1,
             kappa: 1e6,
             mu: 325.56,
+            tension_only: [false; 3],
             active: ActiveParams::lv(),
             activation: [0.14, 0.03, 0.015],
             eikonal: None,
@@ -199,6 +205,18 @@ impl SolidSpec {
                 return bad("mu", format!("must be in [1, 1e5] Pa, got {m}"));
             }
             s.mu = m;
+        }
+        match t.tension_only.as_deref() {
+            None | Some("none") => {}
+            Some("f") => s.tension_only = [true, false, false],
+            Some("fs") => s.tension_only = [true, true, false],
+            Some("fsn") => s.tension_only = [true, true, true],
+            Some(x) => {
+                return bad(
+                    "tension_only",
+                    format!("{x:?}; allowed: \"none\" (eq:usyk), \"f\", \"fs\", \"fsn\""),
+                );
+            }
         }
         if let Some(x) = t.S_peak {
             if !(0.0..=1e7).contains(&x) {
@@ -386,7 +404,7 @@ impl SolidSpec {
     /// The mechanics configuration: eq:usyk myocardium (tab:PassiveMech) with this kappa, scar
     /// (mu x2, alpha x5, passive) in region 2, base clamped, endocardial pressure on cavity 0.
     pub fn problem_config(&self) -> ProblemConfig {
-        let mut myo = Usyk::myocardium();
+        let mut myo = Usyk::myocardium().with_tension_only(self.tension_only);
         myo.mu = self.mu;
         myo.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: self.kappa });
         let mut scar = Usyk::scar();

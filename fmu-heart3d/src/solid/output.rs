@@ -134,7 +134,9 @@ impl Writer {
 pub fn fibre_strain_stress(lv: &SolidLv, st: &State) -> (Vec<f64>, Vec<f64>) {
     let mesh = &lv.prob.mesh;
     let spec = &lv.spec;
-    let mut myo = Usyk::myocardium();
+    // the scene's myocardium (mu, tension-only terms), as in SolidSpec::problem_config
+    let mut myo = Usyk::myocardium().with_tension_only(spec.tension_only);
+    myo.mu = spec.mu;
     myo.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: spec.kappa });
     let mut scar = Usyk::scar();
     scar.vol = myo.vol;
