@@ -58,6 +58,8 @@ pub struct SolidTable {
     pub kappa: Option<f64>,
     /// stiffness mu (Pa) of eq:usyk for the myocardium (tab:PassiveMech 325.56 Pa)
     pub mu: Option<f64>,
+    /// exponent alpha of eq:usyk for the myocardium (tab:PassiveMech 22)
+    pub alpha: Option<f64>,
     /// which diagonal terms of eq:usyk's Q act only in tension (mechanics::laws, issue 15): "none"
     /// (eq:usyk, the paper), "f" (fibre), "fs" (fibre and in-plane cross-fibre), "fsn" (all three)
     pub tension_only: Option<String>,
@@ -106,6 +108,8 @@ pub struct SolidSpec {
     pub kappa: f64,
     /// eq:usyk mu of the myocardium (Pa); the scar keeps tab:PassiveMech's 2 x 325.56 Pa
     pub mu: f64,
+    /// eq:usyk alpha of the myocardium (the scar keeps 5 x 22)
+    pub alpha: f64,
     /// the myocardium's tension-only diagonal terms (f, s, n) of Q; all false: eq:usyk
     pub tension_only: [bool; 3],
     pub active: ActiveParams,
@@ -134,6 +138,7 @@ impl Default for SolidSpec {
             formulation: Formulation::P1,
             kappa: 1e6,
             mu: 325.56,
+            alpha: 22.0,
             tension_only: [false; 3],
             active: ActiveParams::lv(),
             activation: [0.14, 0.03, 0.015],
@@ -205,6 +210,12 @@ impl SolidSpec {
                 return bad("mu", format!("must be in [1, 1e5] Pa, got {m}"));
             }
             s.mu = m;
+        }
+        if let Some(a) = t.alpha {
+            if !(0.1..=200.0).contains(&a) {
+                return bad("alpha", format!("must be in [0.1, 200], got {a}"));
+            }
+            s.alpha = a;
         }
         match t.tension_only.as_deref() {
             None | Some("none") => {}
@@ -406,6 +417,7 @@ impl SolidSpec {
     pub fn problem_config(&self) -> ProblemConfig {
         let mut myo = Usyk::myocardium().with_tension_only(self.tension_only);
         myo.mu = self.mu;
+        myo.alpha = self.alpha;
         myo.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: self.kappa });
         let mut scar = Usyk::scar();
         scar.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: self.kappa });
@@ -975,6 +987,14 @@ mod tests {
             (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nmu = 0.1\n",
                 vec!["heart.LV.solid.mu", "[1, 1e5]"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nalpha = 0.0\n",
+                vec!["heart.LV.solid.alpha", "[0.1, 200]"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\ntension_only = \"x\"\n",
+                vec!["heart.LV.solid.tension_only", "\"fsn\""],
             ),
             (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nmeshh = [1, 2, 3]\n",

@@ -137,6 +137,7 @@ pub fn fibre_strain_stress(lv: &SolidLv, st: &State) -> (Vec<f64>, Vec<f64>) {
     // the scene's myocardium (mu, tension-only terms), as in SolidSpec::problem_config
     let mut myo = Usyk::myocardium().with_tension_only(spec.tension_only);
     myo.mu = spec.mu;
+    myo.alpha = spec.alpha;
     myo.vol = Some(mechanics::laws::Volumetric::LogSquared { kappa: spec.kappa });
     let mut scar = Usyk::scar();
     scar.vol = myo.vol;
