@@ -27,7 +27,7 @@ use crate::{HeartError, Result};
 use fem::TetMesh;
 use fem::vtu::{Encoding, Pvd, Vtu};
 use mechanics::active::{ActiveForm, Tension, active_stress};
-use mechanics::laws::{Law, Volumetric};
+use mechanics::laws::{Hyperelastic, Law, Volumetric};
 use mechanics::tensor::{M3, tet_deformation_gradient};
 use mechanics::{Activation, Material};
 use nalgebra::Vector3;
@@ -90,7 +90,7 @@ pub fn second_piola(law: &Law, c: &M3, frame: &M3) -> M3 {
     };
     match law {
         // S^loc = mu alpha e^{alpha Q} (b o E^loc), E^loc = R^T E R (eq:usyk; tension-only terms too)
-        Law::Usyk(l) => l.second_piola(c, frame),
+        Law::Usyk(l) => l.stress(c, frame),
         Law::NeoHooke(l) => {
             // S = mu J^{-2/3} (I - I1/3 C^{-1}) (eq:NH)
             let j = c.determinant().sqrt();

@@ -171,22 +171,6 @@ impl Usyk {
         let q = be.component_mul(&el).sum();
         (q, be, b)
     }
-    /// S alone (no tangent), for outputs.
-    pub fn second_piola(&self, c: &M3, frame: &M3) -> M3 {
-        let (q, be, _) = self.q_and_be(c, frame);
-        let k = self.mu * self.alpha * (self.alpha * q).exp();
-        let s = frame * (be * k) * frame.transpose();
-        match self.vol {
-            Some(v) => {
-                let j = c.determinant().sqrt();
-                let ci = c
-                    .try_inverse()
-                    .unwrap_or_else(|| M3::from_element(f64::NAN));
-                s + ci * (j * v.eval(j).1)
-            }
-            None => s,
-        }
-    }
 }
 
 impl Hyperelastic for Usyk {
@@ -218,7 +202,7 @@ impl Hyperelastic for Usyk {
         (s, t)
     }
     fn stress(&self, c: &M3, frame: &M3) -> M3 {
-        let (q, be) = self.q_and_be(c, frame);
+        let (q, be, _) = self.q_and_be(c, frame);
         let k = self.mu * self.alpha * (self.alpha * q).exp();
         let sl = be * k;
         let mut s = frame * sl * frame.transpose();
@@ -231,7 +215,7 @@ impl Hyperelastic for Usyk {
     /// the normal, k b_ij / 2 on the shear pairs); rotated, the first term is the outer product of
     /// R (b o E) R^T and the second M diag M^T ([`crate::tensor::rotate6`]).
     fn stress_tangent6(&self, c: &M3, frame: &M3) -> (M3, T6) {
-        let (q, be) = self.q_and_be(c, frame);
+        let (q, be, b) = self.q_and_be(c, frame);
         let k = self.mu * self.alpha * (self.alpha * q).exp();
         let sl = be * k;
         let mut s = frame * sl * frame.transpose();
@@ -241,9 +225,9 @@ impl Hyperelastic for Usyk {
         let d: [f64; 6] = std::array::from_fn(|a| {
             let (i, j) = VOIGT[a];
             if i == j {
-                k * self.b[i][i]
+                k * b[i][i]
             } else {
-                0.5 * k * self.b[i][j]
+                0.5 * k * b[i][j]
             }
         });
         for r in 0..6 {
@@ -574,13 +558,13 @@ pub(crate) mod tests {
             let wt = tens.energy(&c, &id);
             if l < 1.0 {
                 assert_eq!(wt, 0.0);
-                assert_eq!(tens.second_piola(&c, &id).norm(), 0.0);
+                assert_eq!(tens.stress(&c, &id).norm(), 0.0);
             } else {
                 assert!((wt - w).abs() < 1e-12 * w);
             }
-            // S alone equals the S of stress_tangent
+            // S alone (the residual's path) equals the S of stress_tangent
             let (s, _) = tens.stress_tangent(&c, &id);
-            assert!((tens.second_piola(&c, &id) - s).norm() < 1e-12 * s.norm().max(1.0));
+            assert!((tens.stress(&c, &id) - s).norm() < 1e-12 * s.norm().max(1.0));
         }
         for d in [-1e-9, 1e-9] {
             let f = M3::from_diagonal(&nalgebra::Vector3::new(1.0 + d, 1.0, 1.0));
