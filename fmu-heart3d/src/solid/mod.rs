@@ -965,6 +965,7 @@ mod tests {
             ("lv-ellipsoid.toml", [4, 16, 24]),
             ("lv-ellipsoid-coarse-eikonal.toml", [2, 8, 12]),
             ("lv-ellipsoid-coarse-anp.toml", [2, 8, 12]),
+            ("lv-ellipsoid-anp.toml", [4, 16, 24]),
         ] {
             let s = HeartScene::load(&root.join(f)).unwrap();
             let ChamberModel::Solid(sp) = &s.chambers[0] else {
