@@ -17,7 +17,12 @@
 //!    J dp = -r with J = dV_a/dp - dV_b/dp. Each unit's block dV/dp comes from its directional
 //!    derivatives (exact, fresh every try) where it provides them, otherwise from finite differences
 //!    with rollback (one extra step per column), reused across steps and corrected between
-//!    iterations by Broyden's rank-one secant update and refreshed when convergence slows;
+//!    iterations by Broyden's rank-one secant update and refreshed when convergence slows. In the
+//!    exact Newton two optional refinements make the next try of unit a (the 3D heart, the
+//!    costly one) miss only by what neither can know: [`Curvature::Secant`] adds a's curvature
+//!    measured at the last tries to the correction, and [`CouplingOptions::inner_b`] solves
+//!    unit b (the 0D circulation) exactly, by its own Newton iteration with rollback, against
+//!    a's model (tries count a's steps; docs/performance-cosim.md, "Tries of the exact Newton");
 //! 4. if a try fails (no convergence within `max_iter`, a NaN, a singular Jacobian, a unit that
 //!    discards the step), roll back, halve the step and retry both halves; after `max_halvings`
 //!    halvings stop with a [`Diagnosis`] (pair, residual history, time, step).
@@ -132,6 +137,25 @@ pub enum JacobianUpdate {
     IqnIls,
 }
 
+/// Second-order model of unit a's coupled outputs in the Newton correction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Curvature {
+    /// The linearization J_a only (Newton).
+    None,
+    /// Add unit a's curvature, measured at the last tries: a try at p + d after one at p leaves
+    /// the linearization error e = V_a(p + d) - V_a(p) - J_a(p) d = H[d, d] / 2 + O(d^3) (H: the
+    /// second derivative of a's step map). The model 0.5 H_i[s, s] ~ sum_j g_ij s_j^2 (one
+    /// curvature per output and input, cross terms left out) is fitted to the kept (d, e) by
+    /// least squares, each weighted 4^-age, so that the newest dominates where it spans and
+    /// older ones fill the other inputs; the next correction s then solves
+    /// r + J s + Q(s) = 0. Observations older than [`CURVATURE_AGE`] accepted steps or of
+    /// another step size are dropped.
+    Secant,
+}
+
+/// How many accepted steps a curvature observation is used for.
+pub const CURVATURE_AGE: usize = 4;
+
 /// Options of the coupling iteration.
 #[derive(Debug, Clone)]
 pub struct CouplingOptions {
@@ -150,6 +174,13 @@ pub struct CouplingOptions {
     pub update: JacobianUpdate,
     /// How both units see the inputs over a step.
     pub inputs: InputHold,
+    /// Second-order model of unit a (the 3D heart) in the correction ([`Curvature`]).
+    pub curvature: Curvature,
+    /// Solve unit b (the cheap 0D circulation) exactly, by its own Newton iteration with
+    /// rollback, against unit a's linear (or [`Curvature::Secant`]) model before each try of a,
+    /// so that a try of a misses only by a's own nonlinearity. Needs b's directional derivatives
+    /// (otherwise the correction stays linearized); b's evaluations are not tries.
+    pub inner_b: bool,
 }
 
 impl Default for CouplingOptions {
@@ -164,6 +195,8 @@ impl Default for CouplingOptions {
             fd_rel_step: 1e-6,
             update: JacobianUpdate::Broyden,
             inputs: InputHold::Ramp,
+            curvature: Curvature::None,
+            inner_b: false,
         }
     }
 }
@@ -181,6 +214,8 @@ pub struct StepReport {
     pub rollbacks: usize,
     /// Extra unit steps spent on finite-difference Jacobian columns.
     pub fd_steps: usize,
+    /// Steps of unit b alone in the exact solves of b between tries ([`CouplingOptions::inner_b`]).
+    pub inner_steps: usize,
     /// The unit asked to terminate after this step.
     pub terminated: bool,
 }
@@ -316,6 +351,78 @@ pub struct Coupler {
     fired: Option<String>,
     /// IQN-ILS: difference columns (residual, input) of the last accepted steps, newest first.
     reuse: std::collections::VecDeque<(Vec<f64>, Vec<f64>)>,
+    /// [`Curvature::Secant`]: unit a's linearization errors over the last corrections, newest first.
+    #[serde(default)]
+    curv: std::collections::VecDeque<CurvatureObs>,
+}
+
+/// Unit a's linearization error `e` over one correction `d` at step size `h`, `age` accepted steps ago.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct CurvatureObs {
+    d: Vec<f64>,
+    e: Vec<f64>,
+    h: f64,
+    age: usize,
+}
+
+/// The fitted curvatures g (row-major n x n) of [`Curvature::Secant`].
+struct CurvatureModel {
+    g: Vec<f64>,
+}
+
+impl CurvatureModel {
+    /// Least-squares fit of e_ki = sum_j g_ij d_kj^2 over `obs` (weights 4^-age) with a small
+    /// ridge: where the observations do not separate two inputs (corrections along one
+    /// direction), the minimum-norm g shares e in proportion to d_j^2 (all inputs are pressures
+    /// in one unit), which is exact along that direction; inputs no correction moved get g = 0.
+    fn fit(n: usize, obs: &[&CurvatureObs]) -> Option<Self> {
+        if obs.is_empty() {
+            return None;
+        }
+        let w: Vec<f64> = obs.iter().map(|o| 0.25f64.powi(o.age as i32)).collect();
+        let sq: Vec<Vec<f64>> = obs
+            .iter()
+            .map(|o| o.d.iter().map(|x| x * x).collect())
+            .collect();
+        let mut a = vec![0.0; n * n];
+        for (k, r) in sq.iter().enumerate() {
+            for i in 0..n {
+                for j in 0..n {
+                    a[i * n + j] += w[k] * r[i] * r[j];
+                }
+            }
+        }
+        let tr: f64 = (0..n).map(|i| a[i * n + i]).sum();
+        if !(tr > 0.0 && tr.is_finite()) {
+            return None;
+        }
+        for i in 0..n {
+            a[i * n + i] += 1e-10 * tr;
+        }
+        let mut g = vec![0.0; n * n];
+        for i in 0..n {
+            let mut b: Vec<f64> = (0..n)
+                .map(|j| (0..obs.len()).map(|k| w[k] * obs[k].e[i] * sq[k][j]).sum())
+                .collect();
+            let mut aa = a.clone();
+            if !lu_solve(n, &mut aa, &mut b) {
+                return None;
+            }
+            g[i * n..(i + 1) * n].copy_from_slice(&b);
+        }
+        g.iter().all(|x| x.is_finite()).then_some(Self { g })
+    }
+
+    /// Q_i(s) = sum_j g_ij s_j^2 and its Jacobian dQ_i/ds_j = 2 g_ij s_j (row-major).
+    fn eval(&self, s: &[f64], q: &mut [f64], dq: &mut [f64]) {
+        let n = s.len();
+        for i in 0..n {
+            q[i] = (0..n).map(|j| self.g[i * n + j] * s[j] * s[j]).sum();
+            for j in 0..n {
+                dq[i * n + j] = 2.0 * self.g[i * n + j] * s[j];
+            }
+        }
+    }
 }
 
 /// Result of one try-loop.
@@ -361,6 +468,7 @@ impl Coupler {
             monitor: None,
             fired: None,
             reuse: Default::default(),
+            curv: Default::default(),
         }
     }
 
@@ -475,6 +583,10 @@ impl Coupler {
                     let l = labels.get(o.input).map(String::as_str).unwrap_or("?");
                     self.fired = Some(o.describe(l, *cycle, *t0));
                 }
+                for c in self.curv.iter_mut() {
+                    c.age += 1;
+                }
+                self.curv.retain(|c| c.age <= CURVATURE_AGE);
                 self.hist.push((t + h, p));
                 if self.hist.len() > 3 {
                     self.hist.remove(0);
@@ -604,11 +716,17 @@ impl Coupler {
         let iqn = self.opts.update == JacobianUpdate::IqnIls;
         let mut prev_res = f64::INFINITY;
         let mut refreshed_this_try = [false; 2];
+        // Some(status): unit b was already stepped at p (and vb read) by the exact solve of b.
+        let mut b_done: Option<StepStatus> = None;
+        let mut inner_steps = 0;
         for k in 0..self.opts.max_iter {
             let mut terminated = false;
             let ra = Self::eval_unit(&mut *a, held, k > 0, &p_start, &p, t, h, &mut va);
             let rb = if ra.is_ok() {
-                Self::eval_unit(&mut *b, held, k > 0, &p_start, &p, t, h, &mut vb)
+                match b_done.take() {
+                    Some(st) => Ok(st),
+                    None => Self::eval_unit(&mut *b, held, k > 0, &p_start, &p, t, h, &mut vb),
+                }
             } else {
                 Ok(StepStatus::Ok)
             };
@@ -651,6 +769,28 @@ impl Coupler {
                     &history,
                 ));
             }
+            // Unit a's curvature along the last correction (before its block is refreshed).
+            let exact_newton = self.opts.update == JacobianUpdate::Exact && self.blocks[0].exact;
+            if self.opts.curvature == Curvature::Secant
+                && exact_newton
+                && let Some(pp) = &prev_p
+            {
+                let blk = &self.blocks[0];
+                let d: Vec<f64> = p.iter().zip(pp).map(|(x, y)| x - y).collect();
+                let e: Vec<f64> = (0..n)
+                    .map(|i| {
+                        va[i]
+                            - blk.prev_v[i]
+                            - (0..n).map(|j| blk.jac[i * n + j] * d[j]).sum::<f64>()
+                    })
+                    .collect();
+                let emax = e.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+                // below 1e-3 tol the error is the unit's own solver noise, not its curvature
+                if emax.is_finite() && emax > 1e-3 * self.opts.tol && d.iter().any(|x| *x != 0.0) {
+                    self.curv.push_front(CurvatureObs { d, e, h, age: 0 });
+                    self.curv.truncate(2 * n);
+                }
+            }
             if res < self.opts.tol {
                 self.trace.push_back(StepTrace {
                     t,
@@ -681,6 +821,7 @@ impl Coupler {
                     residual: res,
                     rollbacks: 0,
                     fd_steps,
+                    inner_steps,
                     terminated,
                 };
                 return TryOutcome::Accepted(rep, p);
@@ -840,6 +981,52 @@ impl Coupler {
                     &history,
                 ));
             }
+            // Second-order model of a and exact solve of b (both optional).
+            let memo = if self.opts.curvature == Curvature::Secant && exact_newton {
+                let obs: Vec<&CurvatureObs> = self
+                    .curv
+                    .iter()
+                    .filter(|c| (c.h - h).abs() <= 1e-9 * h)
+                    .collect();
+                CurvatureModel::fit(n, &obs)
+            } else {
+                None
+            };
+            let inner = self.opts.inner_b && exact_newton && self.blocks[1].exact && !iqn;
+            if !iqn && (memo.is_some() || inner) {
+                match self.refine_correction(
+                    &mut *b,
+                    memo.as_ref(),
+                    inner,
+                    held,
+                    &p_start,
+                    &p,
+                    t,
+                    h,
+                    &va,
+                    &vb,
+                    &r,
+                    &mut dp,
+                    &mut inner_steps,
+                ) {
+                    Ok(done) => {
+                        if let Some((st, v)) = done {
+                            b_done = Some(st);
+                            vb.copy_from_slice(&v);
+                        }
+                    }
+                    Err(UnitError::Fatal(s)) => {
+                        let _ = a.restore_state();
+                        let _ = b.restore_state();
+                        return TryOutcome::Fatal(diag(
+                            format!("unit {} failed in its exact solve: {s}", b.name()),
+                            &history,
+                        ));
+                    }
+                    // a discard in b's own solve: the linearized correction stands
+                    Err(UnitError::Discard(_)) => {}
+                }
+            }
             prev_p = Some(p.clone());
             prev_res = res;
             for (x, d) in p.iter_mut().zip(&dp) {
@@ -855,6 +1042,98 @@ impl Coupler {
             ),
             &history,
         ))
+    }
+}
+
+/// Exact solves of unit b between tries of a: at most this many steps of b.
+const INNER_MAX: usize = 12;
+
+impl Coupler {
+    /// Improve the Newton correction `dp` (in: -(J_a - J_b)^-1 r, from the try at `p` with
+    /// outputs `va`, `vb` and residual `r`) by solving the model
+    /// M_a(p + s) = va + J_a s + Q(s) (Q: the curvature memo, if any) against b: linearized
+    /// (vb + J_b s) without `inner`, or b itself, stepped with rollback, with `inner`. Returns
+    /// b's status and outputs when b was left stepped at p + dp (the next try of a need not
+    /// step it). On a failure of the model's iteration `dp` stays the Newton correction.
+    #[allow(clippy::too_many_arguments)]
+    fn refine_correction(
+        &self,
+        b: &mut dyn Unit,
+        memo: Option<&CurvatureModel>,
+        inner: bool,
+        held: bool,
+        p_start: &[f64],
+        p: &[f64],
+        t: f64,
+        h: f64,
+        va: &[f64],
+        vb: &[f64],
+        r: &[f64],
+        dp: &mut [f64],
+        inner_steps: &mut usize,
+    ) -> Result<Option<(StepStatus, Vec<f64>)>, UnitError> {
+        let n = self.n;
+        let newton: Vec<f64> = dp.to_vec();
+        let norm = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let ja = self.blocks[0].jac.clone();
+        let mut jb = self.blocks[1].jac.clone();
+        let mut s = newton.clone();
+        let mut q = vec![0.0; n];
+        let mut dq = vec![0.0; n * n];
+        let mut vbs = vb.to_vec();
+        let mut status = None;
+        let inner_tol = 1e-2 * self.opts.tol;
+        let iters = if inner { INNER_MAX } else { 8 };
+        for m in 0..iters {
+            // b at p + s: stepped (inner) or linearized
+            let ps: Vec<f64> = p.iter().zip(&s).map(|(x, y)| x + y).collect();
+            if inner {
+                let st = Self::eval_unit(b, held, true, p_start, &ps, t, h, &mut vbs)?;
+                *inner_steps += 1;
+                status = Some(st);
+            } else {
+                for i in 0..n {
+                    vbs[i] = vb[i] + (0..n).map(|j| jb[i * n + j] * s[j]).sum::<f64>();
+                }
+            }
+            match memo {
+                Some(c) => c.eval(&s, &mut q, &mut dq),
+                None => {
+                    q.fill(0.0);
+                    dq.fill(0.0);
+                }
+            }
+            // rho = M_a(p + s) - V_b(p + s)
+            let rho: Vec<f64> = (0..n)
+                .map(|i| va[i] + (0..n).map(|j| ja[i * n + j] * s[j]).sum::<f64>() + q[i] - vbs[i])
+                .collect();
+            if !rho.iter().all(|x| x.is_finite()) {
+                break;
+            }
+            if norm(&rho) < inner_tol || m + 1 == iters {
+                // A model far from its linearization (the correction changed by more than the
+                // Newton step itself) is not trusted: plain Newton.
+                let ds: Vec<f64> = s.iter().zip(&newton).map(|(x, y)| x - y).collect();
+                if norm(&ds) <= norm(&newton) && norm(&rho) < 0.5 * norm(r) {
+                    dp.copy_from_slice(&s);
+                    return Ok(status.map(|st| (st, vbs)));
+                }
+                break;
+            }
+            if inner {
+                b.coupled_jacobian(&mut jb)?;
+            }
+            let mut jm: Vec<f64> = (0..n * n).map(|ij| ja[ij] + dq[ij] - jb[ij]).collect();
+            let mut ds: Vec<f64> = rho.iter().map(|x| -x).collect();
+            if !lu_solve(n, &mut jm, &mut ds) || ds.iter().any(|x| !x.is_finite()) {
+                break;
+            }
+            for (x, d) in s.iter_mut().zip(&ds) {
+                *x += d;
+            }
+        }
+        // Newton's correction; b (if stepped) is not at p + dp
+        Ok(None)
     }
 }
 
@@ -1015,6 +1294,8 @@ mod tests {
 
     struct Heart {
         e: Vec<f64>,
+        /// Curvature c of V = V0 + p / E + c p^2 (0: the lumped law).
+        curv: f64,
         v0: Vec<f64>,
         p_end: Vec<f64>,
         exact: bool,
@@ -1049,7 +1330,7 @@ mod tests {
         }
         fn coupled_outputs(&mut self, out: &mut [f64]) -> Result<(), UnitError> {
             for i in 0..out.len() {
-                out[i] = self.v0[i] + self.p_end[i] / self.e[i];
+                out[i] = self.v0[i] + self.p_end[i] / self.e[i] + self.curv * self.p_end[i].powi(2);
                 if let Some(tn) = self.nan_after
                     && self.t > tn
                 {
@@ -1065,7 +1346,7 @@ mod tests {
             let n = self.e.len();
             jac.fill(0.0);
             for i in 0..n {
-                jac[i * n + i] = 1.0 / self.e[i];
+                jac[i * n + i] = 1.0 / self.e[i] + 2.0 * self.curv * self.p_end[i];
             }
             Ok(())
         }
@@ -1076,6 +1357,10 @@ mod tests {
         saved: Vec<f64>,
         pr: f64,
         r: f64,
+        /// Nonlinear drain: flow (P_r - p) / R + nl (P_r - p)^2 (0: linear).
+        nl: f64,
+        /// The last step's size (for the exact Jacobian).
+        h: f64,
         start: Vec<f64>,
         end: Vec<f64>,
         exact: bool,
@@ -1110,8 +1395,10 @@ mod tests {
                 "step must start at the unit's time"
             );
             self.steps += 1;
+            self.h = h;
             for i in 0..self.v.len() {
-                self.v[i] += h * (self.pr - 0.5 * (self.start[i] + self.end[i])) / self.r;
+                let dp = self.pr - 0.5 * (self.start[i] + self.end[i]);
+                self.v[i] += h * (dp / self.r + self.nl * dp * dp);
             }
             self.t = t + h;
             Ok(StepStatus::Ok)
@@ -1128,7 +1415,8 @@ mod tests {
             jac.fill(0.0);
             if !self.lie {
                 for i in 0..n {
-                    jac[i * n + i] = -0.5 * 0.001 / self.r; // exact for h = 1 ms
+                    let dp = self.pr - 0.5 * (self.start[i] + self.end[i]);
+                    jac[i * n + i] = -0.5 * self.h * (1.0 / self.r + 2.0 * self.nl * dp);
                 }
             }
             Ok(())
@@ -1142,6 +1430,7 @@ mod tests {
         let vinit: Vec<f64> = (0..4).map(|i| v0[i] + p0[i] / e[i]).collect();
         let heart = Heart {
             e,
+            curv: 0.0,
             v0,
             p_end: p0.clone(),
             exact: exact_heart,
@@ -1154,6 +1443,8 @@ mod tests {
             saved: vinit,
             pr: 12.0,
             r: 2.0,
+            nl: 0.0,
+            h: 0.001,
             start: p0.clone(),
             end: p0.clone(),
             exact: exact_circ,
@@ -1378,6 +1669,76 @@ mod tests {
             (0.25, vec![f(0.25)]),
         ];
         assert!((c.predict(0.4)[0] - f(0.4)).abs() < 1e-12);
+    }
+
+    /// Exact Newton on the mock pair with a curved heart and/or a nonlinear circulation: the
+    /// final volumes and the number of steps that needed a third try, for plain Newton and for
+    /// the given refinements.
+    fn curved_run(
+        curv: f64,
+        nl: f64,
+        curvature: Curvature,
+        inner_b: bool,
+    ) -> (Vec<f64>, usize, usize) {
+        let (mut heart, mut circ, p0) = setup(true, true);
+        heart.curv = curv;
+        circ.nl = nl;
+        let opts = CouplingOptions {
+            tol: 1e-7,
+            // p(t+h) = p(t): corrections of the size of the step's change, as at a valve event
+            predictor: Predictor::Constant,
+            update: JacobianUpdate::Exact,
+            curvature,
+            inner_b,
+            ..Default::default()
+        };
+        let (_c, reps) = run(&mut heart, &mut circ, p0, opts, 0.02, 1.0);
+        assert_eq!(reps.len(), 50, "no halvings");
+        assert!(reps.iter().all(|r| r.residual < 1e-7));
+        let third = reps.iter().filter(|r| r.iterations >= 3).count();
+        let inner: usize = reps.iter().map(|r| r.inner_steps).sum();
+        (circ.v.clone(), third, inner)
+    }
+
+    fn max_diff(a: &[f64], b: &[f64]) -> f64 {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn secant_curvature_removes_the_third_tries_of_a_curved_heart() {
+        // V = V0 + p / E + 0.05 p^2: a Newton correction of dp misses by 0.05 dp^2
+        let (v_plain, third_plain, _) = curved_run(0.05, 0.0, Curvature::None, false);
+        let (v_sec, third_sec, inner) = curved_run(0.05, 0.0, Curvature::Secant, false);
+        assert!(third_plain >= 10, "plain Newton: {third_plain} third tries");
+        // the quadratic model is exact for this heart once the corrections spanned the inputs
+        // (the first steps)
+        assert!(third_sec <= 3, "secant curvature: {third_sec} third tries");
+        assert_eq!(inner, 0);
+        // the same solution, to the tolerance
+        assert!(max_diff(&v_plain, &v_sec) < 1e-6, "{v_plain:?} {v_sec:?}");
+    }
+
+    #[test]
+    fn exact_circulation_solve_leaves_only_the_heart_nonlinearity() {
+        // a linear heart and a nonlinear circulation: once b is solved exactly against a's
+        // (exact) linearization, the second try of a meets the tolerance
+        let (v_plain, third_plain, _) = curved_run(0.0, 0.5, Curvature::None, false);
+        let (v_in, third_in, inner) = curved_run(0.0, 0.5, Curvature::None, true);
+        assert!(third_plain >= 10, "plain Newton: {third_plain} third tries");
+        assert_eq!(
+            third_in, 0,
+            "exact circulation solve: {third_in} third tries"
+        );
+        assert!(inner >= 50, "b's own steps: {inner}");
+        assert!(max_diff(&v_plain, &v_in) < 1e-6, "{v_plain:?} {v_in:?}");
+        // both together on a curved heart and a nonlinear circulation
+        let (v_p2, third_p2, _) = curved_run(0.05, 0.5, Curvature::None, false);
+        let (v_b2, third_b2, _) = curved_run(0.05, 0.5, Curvature::Secant, true);
+        assert!(third_b2 <= 3 && third_p2 >= 10, "{third_p2} -> {third_b2}");
+        assert!(max_diff(&v_p2, &v_b2) < 1e-6, "{v_p2:?} {v_b2:?}");
     }
 }
 

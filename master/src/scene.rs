@@ -105,6 +105,12 @@ pub struct CouplingSection {
     /// (fresh directional derivatives at every try, a true Newton) or "iqn-ils" (least-squares
     /// quasi-Newton from the residual history of the step and the steps before).
     pub jacobian_update: Option<String>,
+    /// With "exact": "secant" (default) adds the heart's curvature along the last Newton
+    /// correction, measured at the last tries, to the correction; "none" is the plain Newton.
+    pub curvature: Option<String>,
+    /// With "exact": "exact" (default) solves the circulation by its own Newton iteration with
+    /// rollback against the heart's model before each heart try; "linearized" uses its dV/dp.
+    pub circulation_solve: Option<String>,
     pub pairs: Vec<PairSection>,
 }
 
@@ -383,6 +389,22 @@ impl LoadedScene {
                 return Err(self.err(
                     "coupling.jacobian_update",
                     format!("{p:?}; allowed: \"exact\", \"broyden\", \"iqn-ils\""),
+                ));
+            }
+            if let Some(p) = &c.curvature
+                && !matches!(p.as_str(), "secant" | "none")
+            {
+                return Err(self.err(
+                    "coupling.curvature",
+                    format!("{p:?}; allowed: \"secant\", \"none\""),
+                ));
+            }
+            if let Some(p) = &c.circulation_solve
+                && !matches!(p.as_str(), "exact" | "linearized")
+            {
+                return Err(self.err(
+                    "coupling.circulation_solve",
+                    format!("{p:?}; allowed: \"exact\", \"linearized\""),
                 ));
             }
             if c.pairs.is_empty() {

@@ -3,7 +3,9 @@
 //! exist on both FMUs as Real input/output, the output units agree, both FMUs can get and set
 //! their state, which the rollback of every coupling iteration needs).
 
-use crate::coupling::{CouplingOptions, InputHold, JacobianSource, JacobianUpdate, Predictor};
+use crate::coupling::{
+    CouplingOptions, Curvature, InputHold, JacobianSource, JacobianUpdate, Predictor,
+};
 use crate::fmu::CoupledView;
 use crate::model_description::VarType;
 use crate::scene::LoadedScene;
@@ -101,6 +103,12 @@ pub(super) fn pair(
                 Some("iqn-ils") => JacobianUpdate::IqnIls,
                 _ => JacobianUpdate::Broyden,
             },
+            // both refinements act in the exact Newton only (the defaults there)
+            curvature: match c.curvature.as_deref() {
+                Some("none") => Curvature::None,
+                _ => Curvature::Secant,
+            },
+            inner_b: !matches!(c.circulation_solve.as_deref(), Some("linearized")),
             jacobian_a: jac_source(sc.fmu[ia].jacobian.as_deref()),
             jacobian_b: jac_source(sc.fmu[ib].jacobian.as_deref()),
             ..Default::default()
