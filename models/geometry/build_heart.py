@@ -15,14 +15,16 @@ Construction (all lengths in mm while building, written in m):
   (mitral, aortic over the LV; tricuspid, pulmonary over the RV); the atria, the aorta and the
   pulmonary artery sit on their valve, so atrial and ventricular myocardium never share a node
   (the electrical insulation of the annulus fibrosus; the paper's AV delay is a separate stimulus);
-* atria: ellipsoidal shells (wall 2.5 mm) that touch in an interatrial septum (the only electrical
+* atria: ellipsoidal shells (wall 2.5 mm) cut below their equator, so that each rises from a broad
+  floor on its AV valve plate (issue 12; `LA_CUT`, `RA_CUT`), that touch in an interatrial septum (the only electrical
   RA-LA connection of this model), with four pulmonary veins on the LA and both venae cavae on the RA,
   and an appendage on each (`APPENDAGES`: ellipsoidal lobes fused to the atrium, part of its region,
   located by `appendages` in the landmark file);
 * every myocardial wall and valve plate is split by a helper mid-surface, so that a
   tetrahedron can never span a wall: at least two elements through every wall by construction;
-* the pericardium is a layer of thickness `T_PERI` around the heart (the union of the dilated outer
-  ellipsoids; no mid-surface, it is not a heart wall), split at z = `Z_PERI_SPLIT` into an apical
+* the pericardium is a layer of thickness `T_PERI` around the ventricles and `T_PERI_ATRIA` around
+  the atria (the union of the dilated outer ellipsoids, kept `ART_GAP` off the great arteries; no
+  mid-surface, it is not a heart wall), split at z = `Z_PERI_SPLIT` into an apical
   and a basal part; its nodes on the heart
   interface are duplicated so that the epicardium (Gamma_P) and the pericardium's inner surface
   (Gamma_S) are distinct, coincident surfaces for the sliding contact of eq:boundcond.
@@ -50,27 +52,45 @@ RV_C = (26.0, 0.0)     # RV ellipsoid centre (x, y) in the base plane
 RV_IN = (40.0, 43.0, 76.0)   # cavity (minus the LV) ~134 mL
 T_RV = 4.0
 T_ATRIA = 2.5
-LA_C = (-5.0, -16.0)
-LA_IN = (28.0, 22.0, 26.0)
-LA_CUT = 13.0          # x semi-axis of the LA cavity section in the valve plane
-RA_C = (50.0, -14.0)
-RA_IN = (24.0, 22.0, 29.0)
-RA_CUT = 8.0
+# Atria (issue 12): each rises from a broad floor on its AV valve plate, as in a real heart, where
+# the atrial wall inserts along the whole mitral / tricuspid annulus. The LA ellipsoid is cut below
+# its equator (section 24 x 18 mm of a 28 x 21 mm cavity, the wall at its base 31 deg from the
+# vertical), so its contraction pulls the valve plate up (the +AVPD of atrial systole); before it
+# sat on a 13 x 10 mm neck (wall 62 deg from the vertical) and could only pull the neck inwards.
+# The RA floor is limited by the tricuspid plate (a ~33 mm wide crescent between the LV footprint
+# and the RV's outer ellipse): 11 mm semi-axis across it (was 8).
+LA_C = (0.0, -16.0)
+LA_IN = (28.0, 21.0, 31.0)
+LA_CUT = 24.0          # x semi-axis of the LA cavity section in the valve plane
+RA_C = (52.0, -14.5)
+RA_IN = (23.0, 22.0, 29.0)
+RA_CUT = 11.0
 AO_C = (8.0, 22.0)
 PA_C = (45.0, 24.0)
 R_ART_IN, T_ART = 9.0, 2.0
 ART_LEN = 70.0          # aorta / PA above the valve plane
 MV_AV_SPLIT_Y = 5.0     # plane y = const between mitral (posterior) and aortic plate
 TV_PV_SPLIT_Y = 0.0
-T_PERI = 4.0
+T_PERI = 4.0           # pericardial layer around the ventricles
+# around the atria (z >= 0): thicker (issue 12). The layer's outer surface is fixed, so for an
+# inward motion d of the atrial wall it resists like a confined layer, (kappa + 4 mu / 3) d / T:
+# with the basal kappa 5e4 Pa of tab:PassiveMech and T = 4 mm that is 12.5 MPa/m, stiffer than the
+# k_epi = 10 MPa/m springs themselves, so the "more compliant" basal pericardium of the paper was
+# the stiffest part of the atria's support. The paper does not state the layer's thickness
+# (a "concentric layer of tissue around the entire heart", fritz13a); 10 mm gives 5 MPa/m.
+T_PERI_ATRIA = 10.0
+ART_GAP = 1.5          # the atrial pericardium keeps this distance from the great arteries
 Z_PERI_SPLIT = -40.0
 VEIN_LEN = 24.0
 T_VEIN = 1.5
-# pulmonary veins: direction on the LA mid-ellipsoid in normalised coordinates, lumen radius
+# pulmonary veins: direction on the LA mid-ellipsoid in normalised coordinates, lumen radius (the
+# z components were 0.48, -0.05, 0.55, 0 on the 26 mm high LA before issue 12's broad floor; scaled
+# by 0.84 on the 31 mm LA, so that the ostia keep their distances, 15.0 / 16.7 mm within the left /
+# right pair, and the PVI rings and the lesion fractions of tab:LASystole stay as calibrated)
 PVS = {
-    "LSPV": ((-0.78, -0.42, 0.48), 5.0),
-    "LIPV": ((-0.82, -0.52, -0.05), 4.5),
-    "RSPV": ((0.52, -0.60, 0.55), 5.0),
+    "LSPV": ((-0.78, -0.42, 0.40), 5.0),
+    "LIPV": ((-0.82, -0.52, -0.042), 4.5),
+    "RSPV": ((0.52, -0.60, 0.46), 5.0),
     "RIPV": ((0.55, -0.83, 0.0), 4.5),
 }
 CAVAE = {
@@ -322,20 +342,25 @@ def build():
         vein_mid.append(cylinder(start, v["axis"], 8.0 + VEIN_LEN, v["r"] + T_VEIN / 2))
 
     # --- pericardium: union of dilated outer shapes minus the (filled) heart
-    def dilated(tp):
+    def dilated(tp, tpa):
         parts = [
             intersect(ellipsoid(lv_c, tuple(a + tp for a in lv_out_s)), halfspace_z(hi=T_VALVE)),
             intersect(ellipsoid(rv_c, tuple(a + tp for a in rv_out_s)), halfspace_z(hi=T_VALVE)),
-            intersect(ellipsoid(la_c, tuple(a + tp for a in la_out_s)), halfspace_z(lo=0.0)),
-            intersect(ellipsoid(ra_c, tuple(a + tp for a in ra_out_s)), halfspace_z(lo=0.0)),
+            intersect(ellipsoid(la_c, tuple(a + tpa for a in la_out_s)), halfspace_z(lo=0.0)),
+            intersect(ellipsoid(ra_c, tuple(a + tpa for a in ra_out_s)), halfspace_z(lo=0.0)),
         ]
         parts = [p[0] for p in parts]
         for name, a in apps.items():
             cav = APPENDAGES[name]["cav"]
-            parts.append(rotated_ellipsoid(a["centre"], tuple(x + T_ATRIA + tp for x in cav), a["axis"]))
-        return fuse(parts)
+            parts.append(rotated_ellipsoid(a["centre"], tuple(x + T_ATRIA + tpa for x in cav), a["axis"]))
+        out = fuse(parts)
+        # the great arteries stay free: no pericardium in their lumen or on their wall
+        for c in (AO_C, PA_C):
+            out = cut(out, [(3, occ.addCylinder(c[0], c[1], T_VALVE, 0, 0, ART_LEN + BIG / 4,
+                                                R_ART_IN + T_ART + ART_GAP))])
+        return out
 
-    peri_all = dilated(T_PERI)
+    peri_all = dilated(T_PERI, T_PERI_ATRIA)
     peri_split = halfspace_z(hi=Z_PERI_SPLIT)
 
     L.update(LV=lv_myo, RV=rv_myo, LA=la_myo, RA=ra_myo,
@@ -514,6 +539,13 @@ def build_mesh(res, outdir, name, prefix):
     gmsh.option.setNumber("Mesh.Algorithm3D", int(h.get("alg3d", 1)))
     gmsh.option.setNumber("Mesh.Optimize", 1)
     gmsh.option.setNumber("Mesh.OptimizeNetgen", 1)
+    # the IVC crosses the atrial pericardium's outer surface near the seam of its cylinder, which
+    # leaves sub-millimetre curves there; the frontal-Delaunay surface mesh then intersects itself
+    # (a PLC error of the volume mesh), MeshAdapt does not
+    for v, lab in region.items():
+        if lab == "vessel_IVC":
+            for _, s in gmsh.model.getBoundary([(3, v)], oriented=False):
+                gmsh.model.mesh.setAlgorithm(2, abs(s), 1)
     gmsh.model.mesh.generate(2)
     log(f"surface mesh done in {time.time() - t0:.1f} s")
     try:
@@ -736,7 +768,7 @@ def write_outputs(d, outdir, name, res):
         sinus_node=sinus_node(geo),
         appendages=appendage_landmarks(geo),
         wall_thickness=dict(LV=T_LV * 1e-3, RV=T_RV * 1e-3, LA=T_ATRIA * 1e-3, RA=T_ATRIA * 1e-3,
-                            pericardium=T_PERI * 1e-3),
+                            pericardium=T_PERI * 1e-3, pericardium_atria=T_PERI_ATRIA * 1e-3),
         z_peri_split=Z_PERI_SPLIT * 1e-3,
     )
     with open(os.path.join(outdir, name + ".landmarks.json"), "w") as f:

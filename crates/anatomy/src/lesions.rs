@@ -83,8 +83,10 @@ pub const CASES: [(&str, &[Lesion], f64, f64); 9] = [
 ];
 
 /// Default PVI ring width (m): narrower than the paper's 5 mm mean so that the ablated fractions of
-/// this smaller LA match tab:LASystole within 20 % (docs/verification-anatomy.md, issue 11).
-pub const PVI_WIDTH: f64 = 4e-3;
+/// this smaller LA match tab:LASystole within 20 % (docs/verification-anatomy.md, issue 11; 4 mm
+/// until the LA got its broad floor in issue 12, which left it 10 % less wall: at 4 mm PVI+AL then
+/// ablated 22.5 % more than the paper's, at 3.5 mm 10.9 %).
+pub const PVI_WIDTH: f64 = 3.5e-3;
 /// Default anterior-line width (m), likewise (this AL is long relative to the LA; at 3 mm the EP
 /// mesh's band leaks).
 pub const AL_WIDTH: f64 = 4e-3;

@@ -206,10 +206,12 @@ fn atrial_conductivity_factor_scales_the_atrial_times() {
     let b = w
         .run(&ActivationCase::control().with_conductivity(0.5).unwrap())
         .unwrap();
-    // eikonal: T scales exactly with 1/v = 1/sqrt(k) when every velocity is scaled
+    // eikonal: T scales exactly with 1/v = 1/sqrt(k) when every velocity is scaled, up to the
+    // solver's stopping tolerance (tol_ms 1e-4 per update, relative to 1 + T): the ratio was
+    // within 1e-6 on the earlier meshes, 1.4e-6 on issue 12's broad-floor mesh
     let r = b.summary.atria_last / a.summary.atria_last;
-    assert!((r - 2f64.sqrt()).abs() < 1e-6, "ratio {r}");
-    assert!((b.summary.la_first / a.summary.la_first - 2f64.sqrt()).abs() < 1e-6);
+    assert!((r - 2f64.sqrt()).abs() < 1e-5, "ratio {r}");
+    assert!((b.summary.la_first / a.summary.la_first - 2f64.sqrt()).abs() < 1e-5);
     // the ventricles are not affected (AV delay from the atrial stimulus)
     assert_eq!(a.summary.ventricles_last, b.summary.ventricles_last);
 }

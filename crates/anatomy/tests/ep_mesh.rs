@@ -104,9 +104,10 @@ fn ep_mesh_is_nested_and_carries_the_lesions() {
             100.0 * b,
             100.0 * c
         );
-        // converging: the EP mesh within 3 % (relative) of the twice-refined mesh, and closer to
-        // it than the mechanics mesh
-        assert!((b - c).abs() < 0.03 * c, "{name}: EP {b} vs {c}");
+        // converging: the EP mesh within 5 % (relative) of the twice-refined mesh, and closer to
+        // it than the mechanics mesh (3 % before issue 12: its 3.5 mm PVI ring, was 4 mm, leaves
+        // the one-tet widening of the crossing rule a larger share; PVI 9.30 vs 8.94 %, 4.0 %)
+        assert!((b - c).abs() < 0.05 * c, "{name}: EP {b} vs {c}");
         assert!(
             (b - c).abs() < (a - c).abs(),
             "{name}: no convergence {a} {b} {c}"

@@ -85,7 +85,9 @@ fn materials_follow_tab_passive_mech() {
         8,
         "Gamma_D + the unattached nodes"
     );
-    assert_eq!(body.unattached.len(), 155);
+    // the nodes of the file in no tet (geometry points, lid-disk centres): 169, counted by gmsh's
+    // own reader in numpy (155 before issue 12's broad atrial floor)
+    assert_eq!(body.unattached.len(), 169);
     assert_eq!(body.problem.bcs.pressure_surfaces.len(), 4);
     assert!(body.scar_region.is_none());
     assert!(!body.mitral_annulus.is_empty() && !body.tricuspid_annulus.is_empty());
