@@ -705,6 +705,16 @@ pairs = [{ input = "p_LV", output = "V_LV", initial_pressure = 8.0 }]
                 &["coupling.predictor", "\"quadratic\""],
             ),
             (
+                "[coupling]",
+                "[coupling]\ncurvature = \"cubic\"",
+                &["coupling.curvature", "\"secant\", \"none\""],
+            ),
+            (
+                "[coupling]",
+                "[coupling]\ncirculation_solve = \"implicit\"",
+                &["coupling.circulation_solve", "\"exact\", \"linearized\""],
+            ),
+            (
                 "path = \"h.fmu\"",
                 "path = \"h.fmu\"\njacobian = \"exact\"",
                 &["fmu[0].jacobian", "finite-difference"],
