@@ -59,8 +59,7 @@ fn coarse_anp_scene_fills_in_an_e_and_an_a_wave() {
     let ipk = *idx.iter().max_by(|&&i, &&j| p[i].total_cmp(&p[j])).unwrap();
     let i50 = *idx
         .iter()
-        .filter(|&&i| i >= ipk && t[i] - t[ipk] <= 0.05 + 1e-9)
-        .last()
+        .rfind(|&&i| i >= ipk && t[i] - t[ipk] <= 0.05 + 1e-9)
         .unwrap();
     let spike = p[ipk] - p[i50];
     eprintln!(
