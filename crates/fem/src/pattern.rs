@@ -156,6 +156,20 @@ impl Pattern {
         ri.binary_search(&row).ok().map(|k| cp[col] + k)
     }
 
+    /// For each stored entry (row, col), the position of (col, row): the map that transposes a
+    /// value array in place of this (structurally symmetric) pattern.
+    pub fn transpose_slots(&self) -> Vec<usize> {
+        let cp = self.symbolic.col_ptr();
+        let ri = self.symbolic.row_idx();
+        let mut slots = vec![0usize; ri.len()];
+        for j in 0..self.n_dofs {
+            for k in cp[j]..cp[j + 1] {
+                slots[k] = self.find(j, ri[k]).expect("symmetric pattern");
+            }
+        }
+        slots
+    }
+
     /// A faer matrix with this pattern and the given values.
     pub fn to_matrix(&self, vals: &[f64]) -> SparseColMat<usize, f64> {
         assert_eq!(vals.len(), self.nnz());
@@ -212,6 +226,22 @@ mod tests {
                         assert_eq!(base + (c % block) * stride + r % block, slot);
                     }
                 }
+            }
+        }
+    }
+
+    /// transpose_slots maps the stored (row, col) onto the stored (col, row).
+    #[test]
+    fn transpose_slots_swap_row_and_column() {
+        let p = Pattern::new(5, &[[0u32, 1, 2, 3], [1, 2, 3, 4]], 3);
+        let (cp, ri) = (p.symbolic.col_ptr(), p.symbolic.row_idx());
+        let t = p.transpose_slots();
+        for col in 0..p.n_dofs {
+            for k in cp[col]..cp[col + 1] {
+                let m = t[k];
+                assert_eq!(ri[m], col);
+                assert!(cp[ri[k]] <= m && m < cp[ri[k] + 1]);
+                assert_eq!(t[m], k);
             }
         }
     }

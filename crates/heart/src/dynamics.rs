@@ -231,14 +231,7 @@ impl Stepper {
         let mass = prob.mass_matrix().to_vec();
         let pat = prob.pattern();
         let ldlt = Ldlt::new(pat).map_err(Error::from)?;
-        let cp = pat.symbolic.col_ptr();
-        let ri = pat.symbolic.row_idx();
-        let mut transpose_slot = vec![0usize; ri.len()];
-        for j in 0..pat.n_dofs {
-            for k in cp[j]..cp[j + 1] {
-                transpose_slot[k] = pat.find(j, ri[k]).expect("symmetric pattern");
-            }
-        }
+        let transpose_slot = pat.transpose_slots();
         let cavities = surfaces
             .iter()
             .map(|tags| {

@@ -28,14 +28,7 @@ pub(crate) struct TangentSolver {
 
 impl TangentSolver {
     pub fn new(pattern: &Pattern) -> Result<Self, Error> {
-        let cp = pattern.symbolic.col_ptr();
-        let ri = pattern.symbolic.row_idx();
-        let mut transpose_slot = vec![0usize; ri.len()];
-        for j in 0..pattern.n_dofs {
-            for k in cp[j]..cp[j + 1] {
-                transpose_slot[k] = pattern.find(j, ri[k]).expect("symmetric pattern");
-            }
-        }
+        let transpose_slot = pattern.transpose_slots();
         Ok(Self {
             ldlt: Ldlt::new(pattern)?,
             lu: None,
