@@ -120,10 +120,24 @@ pub enum Tension {
 
 /// Active S and dS/dE for fibre direction f0 (unit, reference) and right Cauchy-Green tensor C.
 pub fn active_stress(tension: &Tension, form: ActiveForm, f0: &Vector3<f64>, c: &M3) -> (M3, T4) {
+    let Some((ff, g, k)) = fibre_stress(tension, form, f0, c) else {
+        return (M3::zeros(), T4::zeros());
+    };
+    (ff * g, outer(&ff, &ff) * k)
+}
+
+/// f0 f0^T, g and g'(lambda) / lambda of eq:Sa at C (None without tension): S = g f0 f0^T and
+/// dS/dE = (g' / lambda) (f0 f0)(x)(f0 f0), shared by both tangent forms.
+fn fibre_stress(
+    tension: &Tension,
+    form: ActiveForm,
+    f0: &Vector3<f64>,
+    c: &M3,
+) -> Option<(M3, f64, f64)> {
     let lam2 = (f0.transpose() * c * f0)[0];
     let lam = lam2.sqrt();
     let (t, dt) = match *tension {
-        Tension::None => return (M3::zeros(), T4::zeros()),
+        Tension::None => return None,
         Tension::Constant(t) => (t, 0.0),
         Tension::Transient { params, t, t_a } => params.tension(t, t_a, lam),
     };
@@ -131,8 +145,7 @@ pub fn active_stress(tension: &Tension, form: ActiveForm, f0: &Vector3<f64>, c: 
         ActiveForm::Plain => (t, dt),
         ActiveForm::OverLambdaSquared => (t / lam2, dt / lam2 - 2.0 * t / (lam2 * lam)),
     };
-    let ff = f0 * f0.transpose();
-    (ff * g, outer(&ff, &ff) * (dg / lam))
+    Some((f0 * f0.transpose(), g, dg / lam))
 }
 
 /// [`active_stress`] with the tangent in Voigt form (`want_k = false`: S only, tangent zero).
@@ -143,23 +156,14 @@ pub fn active_stress6(
     c: &M3,
     want_k: bool,
 ) -> (M3, T6) {
-    let lam2 = (f0.transpose() * c * f0)[0];
-    let lam = lam2.sqrt();
-    let (t, dt) = match *tension {
-        Tension::None => return (M3::zeros(), T6::zeros()),
-        Tension::Constant(t) => (t, 0.0),
-        Tension::Transient { params, t, t_a } => params.tension(t, t_a, lam),
+    let Some((ff, g, k)) = fibre_stress(tension, form, f0, c) else {
+        return (M3::zeros(), T6::zeros());
     };
-    let (g, dg) = match form {
-        ActiveForm::Plain => (t, dt),
-        ActiveForm::OverLambdaSquared => (t / lam2, dt / lam2 - 2.0 * t / (lam2 * lam)),
-    };
-    let ff = f0 * f0.transpose();
     if !want_k {
         return (ff * g, T6::zeros());
     }
     let f6 = voigt(&ff);
-    (ff * g, f6 * f6.transpose() * (dg / lam))
+    (ff * g, f6 * f6.transpose() * k)
 }
 
 #[cfg(test)]

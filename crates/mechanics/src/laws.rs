@@ -26,6 +26,22 @@ use crate::tensor::{
     M3, T4, T6, VOIGT, dinv, dinv6, outer, rotate4, rotation6, sym_identity, t6_of_t4, voigt,
 };
 
+/// J = sqrt(det C) and C^{-1} (NaN where C is singular, so that the caller sees a non-finite S).
+fn j_and_inverse(c: &M3) -> (f64, M3) {
+    let ci = c
+        .try_inverse()
+        .unwrap_or_else(|| M3::from_element(f64::NAN));
+    (c.determinant().sqrt(), ci)
+}
+
+/// The terms of the isochoric Neo-Hooke stress S = mu J^{-2/3} (I - I1/3 C^{-1}):
+/// (C^{-1}, I1, J^{-2/3}, I - I1/3 C^{-1}).
+fn neo_hooke_terms(c: &M3) -> (M3, f64, f64, M3) {
+    let (j, ci) = j_and_inverse(c);
+    let i1 = c.trace();
+    (ci, i1, j.powf(-2.0 / 3.0), M3::identity() - ci * (i1 / 3.0))
+}
+
 /// Volumetric energy U(J) and its derivatives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Volumetric {
@@ -60,10 +76,7 @@ impl Volumetric {
     /// Contribution of U(J) to S and dS/dE: S = J U' C^{-1},
     /// dS/dE = (J U' + J^2 U'') C^{-1}(x)C^{-1} + 2 J U' dC^{-1}/dC.
     pub fn stress_tangent(&self, c: &M3) -> (f64, M3, T4) {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let (j, ci) = j_and_inverse(c);
         let (u, du, ddu) = self.eval(j);
         let s = ci * (j * du);
         let t = outer(&ci, &ci) * (j * du + j * j * ddu) + dinv(&ci) * (2.0 * j * du);
@@ -71,19 +84,13 @@ impl Volumetric {
     }
     /// S of [`Self::stress_tangent`] alone (the same operations, so the same bits).
     pub fn stress(&self, c: &M3) -> M3 {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let (j, ci) = j_and_inverse(c);
         let (_, du, _) = self.eval(j);
         ci * (j * du)
     }
     /// (S, dS/dE) of [`Self::stress_tangent`] with the tangent in Voigt form.
     pub fn stress_tangent6(&self, c: &M3) -> (M3, T6) {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
+        let (j, ci) = j_and_inverse(c);
         let (_, du, ddu) = self.eval(j);
         let s = ci * (j * du);
         let c6 = voigt(&ci);
@@ -290,14 +297,8 @@ impl Hyperelastic for NeoHooke {
         w + self.vol.map_or(0.0, |v| v.eval(j).0)
     }
     fn stress_tangent(&self, c: &M3, _frame: &M3) -> (M3, T4) {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
-        let i1 = c.trace();
-        let j23 = j.powf(-2.0 / 3.0);
+        let (ci, i1, j23, a) = neo_hooke_terms(c);
         let id = M3::identity();
-        let a = id - ci * (i1 / 3.0);
         let mut s = a * (self.mu * j23);
         // dS/dC = mu [ -1/3 j23 a (x) Ci + j23 ( -1/3 Ci (x) I - I1/3 dCi ) ], times 2 for dS/dE
         let mut t = (outer(&a, &ci) * (-1.0 / 3.0)
@@ -313,13 +314,7 @@ impl Hyperelastic for NeoHooke {
         (s, t)
     }
     fn stress(&self, c: &M3, _frame: &M3) -> M3 {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
-        let i1 = c.trace();
-        let j23 = j.powf(-2.0 / 3.0);
-        let a = M3::identity() - ci * (i1 / 3.0);
+        let (_, _, j23, a) = neo_hooke_terms(c);
         let mut s = a * (self.mu * j23);
         if let Some(v) = self.vol {
             s += v.stress(c);
@@ -327,16 +322,9 @@ impl Hyperelastic for NeoHooke {
         s
     }
     fn stress_tangent6(&self, c: &M3, _frame: &M3) -> (M3, T6) {
-        let j = c.determinant().sqrt();
-        let ci = c
-            .try_inverse()
-            .unwrap_or_else(|| M3::from_element(f64::NAN));
-        let i1 = c.trace();
-        let j23 = j.powf(-2.0 / 3.0);
-        let id = M3::identity();
-        let a = id - ci * (i1 / 3.0);
+        let (ci, i1, j23, a) = neo_hooke_terms(c);
         let mut s = a * (self.mu * j23);
-        let (a6, c6, i6) = (voigt(&a), voigt(&ci), voigt(&id));
+        let (a6, c6, i6) = (voigt(&a), voigt(&ci), voigt(&M3::identity()));
         let f = 2.0 * self.mu * j23;
         let mut t =
             (a6 * c6.transpose() + c6 * i6.transpose()) * (-f / 3.0) + dinv6(&ci, -f * i1 / 3.0);
