@@ -94,26 +94,9 @@ pub struct Fmu {
 impl Drop for Fmu {
     fn drop(&mut self) {
         if self.owned {
-            let _ = std::fs::remove_dir_all(&self.dir);
+            crate::unpack::remove(&self.dir);
         }
     }
-}
-
-fn unpack(path: &Path) -> Result<PathBuf, String> {
-    static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let f = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut z = zip::ZipArchive::new(f)
-        .map_err(|e| format!("{}: not an FMU (zip) archive: {e}", path.display()))?;
-    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let stem = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let dir = std::env::temp_dir().join(format!("cosim-{}-{}-{stem}", std::process::id(), n));
-    let _ = std::fs::remove_dir_all(&dir);
-    z.extract(&dir)
-        .map_err(|e| format!("{}: unpacking: {e}", path.display()))?;
-    Ok(dir)
 }
 
 impl Fmu {
@@ -128,7 +111,7 @@ impl Fmu {
         let (dir, owned) = if path.is_dir() {
             (path.to_path_buf(), false)
         } else {
-            (unpack(path)?, true)
+            (crate::unpack::unpack(path)?, true)
         };
         let mut fmu = Fmu {
             source: path.to_path_buf(),

@@ -31,3 +31,4 @@ pub mod safeguards;
 pub mod scene;
 pub mod signals;
 pub mod study;
+pub mod unpack;

@@ -68,6 +68,7 @@ pub fn install() {
                     } else {
                         let _g = write_guard();
                         eprintln!("\ncosim: {} received again: stopping now", name(sig));
+                        crate::unpack::remove_all();
                         libc::_exit(128 + sig);
                     }
                 }
