@@ -65,6 +65,16 @@ pub struct SolidTable {
     pub tension_only: Option<String>,
     /// eq:Sa peak tension (Pa), tab:ActiveTension LV 450 kPa
     pub S_peak: Option<f64>,
+    /// eq:Sa base time constant of contraction tau_c0 (s), tab:ActiveTension LV 0.25 s
+    pub tau_c0: Option<f64>,
+    /// eq:Sa length dependence of the upstroke time ld_up (s), tab:ActiveTension 0.5 s
+    pub ld_up: Option<f64>,
+    /// eq:Sa time constant of relaxation tau_r (s), tab:ActiveTension LV 0.08 s
+    pub tau_r: Option<f64>,
+    /// eq:Sa duration of active contraction t_dur (s), tab:ActiveTension LV 0.54 s
+    pub t_dur: Option<f64>,
+    /// eq:Sa minimum fibre stretch lambda_0 (phi = 0 below it), tab:ActiveTension 0.7
+    pub lambda0: Option<f64>,
     pub activation_onset: Option<f64>,
     pub activation_apex_to_base: Option<f64>,
     pub activation_endo_to_epi: Option<f64>,
@@ -234,6 +244,27 @@ impl SolidSpec {
                 return bad("S_peak", format!("must be in [0, 1e7] Pa, got {x}"));
             }
             s.active.s_peak = x;
+        }
+        // eq:Sa's kinetics (tab:ActiveTension's LV values by default)
+        for (k, v, lo, hi, unit) in [
+            ("tau_c0", t.tau_c0, 1e-3, 1.0, " s"),
+            ("ld_up", t.ld_up, 0.0, 2.0, " s"),
+            ("tau_r", t.tau_r, 1e-3, 1.0, " s"),
+            ("t_dur", t.t_dur, 0.05, cycle_length, " s"),
+            ("lambda0", t.lambda0, 0.5, 1.2, ""),
+        ] {
+            let Some(x) = v else { continue };
+            if !(lo..=hi).contains(&x) {
+                return bad(k, format!("must be in [{lo}, {hi}]{unit}, got {x}"));
+            }
+            let a = &mut s.active;
+            *match k {
+                "tau_c0" => &mut a.tau_c0,
+                "ld_up" => &mut a.ld_up,
+                "tau_r" => &mut a.tau_r,
+                "t_dur" => &mut a.t_dur,
+                _ => &mut a.lambda0,
+            } = x;
         }
         for (i, (k, v)) in [
             ("activation_onset", t.activation_onset),
@@ -994,6 +1025,18 @@ mod tests {
                 vec!["heart.LV.solid.alpha", "[0.1, 200]"],
             ),
             (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\ntau_c0 = 0.0\n",
+                vec!["heart.LV.solid.tau_c0", "[0.001, 1] s"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nlambda0 = 2.0\n",
+                vec!["heart.LV.solid.lambda0", "[0.5, 1.2]"],
+            ),
+            (
+                "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\nt_dur = 1.3\n",
+                vec!["heart.LV.solid.t_dur", "[0.05, 1.2] s"],
+            ),
+            (
                 "[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\ntension_only = \"x\"\n",
                 vec!["heart.LV.solid.tension_only", "\"fsn\""],
             ),
@@ -1032,6 +1075,25 @@ mod tests {
                 assert!(e.contains(n), "{e:?} should contain {n:?}");
             }
         }
+        // eq:Sa's kinetics keys reach the chamber's ActiveParams (the rest stay tab:ActiveTension's)
+        let s = HeartScene::parse(
+            "[heart]\n[heart.LV]\nmodel = \"3d\"\n[heart.LV.solid]\ntau_c0 = 0.06\nld_up = 0.1\n\
+             tau_r = 0.05\nt_dur = 0.45\nlambda0 = 0.85\n",
+            Path::new("x.toml"),
+        )
+        .unwrap();
+        let ChamberModel::Solid(sp) = &s.chambers[0] else {
+            panic!("LV not 3D")
+        };
+        let want = ActiveParams {
+            tau_c0: 0.06,
+            ld_up: 0.1,
+            tau_r: 0.05,
+            t_dur: 0.45,
+            lambda0: 0.85,
+            ..ActiveParams::lv()
+        };
+        assert_eq!(sp.active, want);
     }
 
     /// The ANP formulation steps with the same solver (generalized-alpha, alpha2 0.005 s) and
