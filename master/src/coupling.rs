@@ -156,6 +156,42 @@ pub enum Curvature {
 /// How many accepted steps a curvature observation is used for.
 pub const CURVATURE_AGE: usize = 4;
 
+/// How often the exact Newton asks unit a (the 3D heart) for its Jacobian within a step. The
+/// heart's N x N dV/dp costs N linear solves with its tangent (about half of the four-chamber
+/// heart's cost when asked after every failed try, docs/performance-fourchamber.md), while unit
+/// b's (the 0D circulation's) costs microseconds and is fetched at every try in either case.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JacobianReuse {
+    /// After every try that did not converge: a true Newton at every try.
+    EveryTry,
+    /// At most once per step, after its first failed try (at p_0). A later try at p_k reuses it
+    /// with the curvature model of [`Curvature::Secant`] anchored there:
+    /// V_a(p_k + s) ~ V_a(p_k) + J_a(p_0) s + Q(x + s) - Q(x), x = p_k - p_0, whose tangent
+    /// J_a(p_0) + dQ(x) is a's tangent at p_k to second order (without the model: the chord
+    /// J_a(p_0)). It is reused where it is predicted to meet the tolerance at the next try: for
+    /// a unit curved as c x^2 / 2, the miss of the try at p_k = p_0 + x after the correction x
+    /// from p_0 is r_k ~ c x^2 / 2 (the circulation solved exactly), the reused tangent is off
+    /// by c x ~ 2 r_k / r_{k-1} relative, and the next miss is about 2 r_k^2 / r_{k-1} (less
+    /// with the model). A fresh Jacobian is asked when [`REUSE_SAFETY`] r_k^2 / |r_{k-1}| of
+    /// any pair is above the tolerance. On the 3D heart the second try misses by 1e-6 - 1e-4 mL after a
+    /// first of 1e-2 - 1 mL, so one request per step is the rule.
+    PerStep,
+    /// Kept across steps and corrected after each try by Broyden's rank-one secant update
+    /// along the last correction, J_a += (dV_a - J_a d) d^T / (d^T d); a fresh Jacobian only
+    /// when a try contracted the residual by less than [`REUSE_CONTRACTION`] (and after a
+    /// failed attempt). Unit b stays exact and, with [`CouplingOptions::inner_b`], exactly solved.
+    AcrossSteps,
+}
+
+/// [`JacobianReuse::AcrossSteps`]: a try whose residual fell by less than this factor against
+/// the try before asks for a fresh Jacobian of unit a.
+pub const REUSE_CONTRACTION: f64 = 1e-2;
+
+/// [`JacobianReuse::PerStep`]: the step's Jacobian of unit a is reused at a try with residual
+/// r_k after one with r_{k-1} while REUSE_SAFETY r_k,i^2 / |r_k-1,i| is below the tolerance for
+/// every pair i (twice the predicted next miss).
+pub const REUSE_SAFETY: f64 = 4.0;
+
 /// Options of the coupling iteration.
 #[derive(Debug, Clone)]
 pub struct CouplingOptions {
@@ -181,6 +217,8 @@ pub struct CouplingOptions {
     /// so that a try of a misses only by a's own nonlinearity. Needs b's directional derivatives
     /// (otherwise the correction stays linearized); b's evaluations are not tries.
     pub inner_b: bool,
+    /// How often the exact Newton asks unit a for its Jacobian ([`JacobianReuse`]).
+    pub reuse_a: JacobianReuse,
 }
 
 impl Default for CouplingOptions {
@@ -197,6 +235,7 @@ impl Default for CouplingOptions {
             inputs: InputHold::Ramp,
             curvature: Curvature::None,
             inner_b: false,
+            reuse_a: JacobianReuse::EveryTry,
         }
     }
 }
@@ -216,6 +255,11 @@ pub struct StepReport {
     pub fd_steps: usize,
     /// Steps of unit b alone in the exact solves of b between tries ([`CouplingOptions::inner_b`]).
     pub inner_steps: usize,
+    /// Jacobian requests of unit a in the accepted try-loop (directional derivatives, or a
+    /// finite-difference block standing in for them).
+    pub jacobian_requests: usize,
+    /// max |r| of the first try (mL): the predictor's miss.
+    pub first_residual: f64,
     /// The unit asked to terminate after this step.
     pub terminated: bool,
 }
@@ -354,6 +398,9 @@ pub struct Coupler {
     /// [`Curvature::Secant`]: unit a's linearization errors over the last corrections, newest first.
     #[serde(default)]
     curv: std::collections::VecDeque<CurvatureObs>,
+    /// Jacobian requests of unit a so far (accepted and failed tries).
+    #[serde(default)]
+    pub requests_a: usize,
 }
 
 /// Unit a's linearization error `e` over one correction `d` at step size `h`, `age` accepted steps ago.
@@ -469,6 +516,7 @@ impl Coupler {
             fired: None,
             reuse: Default::default(),
             curv: Default::default(),
+            requests_a: 0,
         }
     }
 
@@ -719,8 +767,14 @@ impl Coupler {
         // Some(status): unit b was already stepped at p (and vb read) by the exact solve of b.
         let mut b_done: Option<StepStatus> = None;
         let mut inner_steps = 0;
+        // JacobianReuse::PerStep: the try at which a's Jacobian of this step was fetched
+        let mut anchor: Option<Vec<f64>> = None;
+        // a's Jacobian was fetched at the previous try (its curvature can be measured)
+        let mut a_fresh_prev = false;
+        let mut requests = 0;
         for k in 0..self.opts.max_iter {
             let mut terminated = false;
+            let mut a_fresh_now = false;
             let ra = Self::eval_unit(&mut *a, held, k > 0, &p_start, &p, t, h, &mut va);
             let rb = if ra.is_ok() {
                 match b_done.take() {
@@ -773,6 +827,7 @@ impl Coupler {
             let exact_newton = self.opts.update == JacobianUpdate::Exact && self.blocks[0].exact;
             if self.opts.curvature == Curvature::Secant
                 && exact_newton
+                && a_fresh_prev
                 && let Some(pp) = &prev_p
             {
                 let blk = &self.blocks[0];
@@ -822,6 +877,8 @@ impl Coupler {
                     rollbacks: 0,
                     fd_steps,
                     inner_steps,
+                    jacobian_requests: requests,
+                    first_residual: history[0].iter().fold(0.0f64, |m, x| m.max(x.abs())),
                     terminated,
                 };
                 return TryOutcome::Accepted(rep, p);
@@ -844,10 +901,38 @@ impl Coupler {
                     (&mut *b, &vb)
                 };
                 let blk = &mut self.blocks[idx];
-                let result: Result<(), UnitError> = (|| {
-                    let need = !blk.valid
+                let per_step = idx == 0
+                    && blk.exact
+                    && self.opts.update == JacobianUpdate::Exact
+                    && self.opts.reuse_a == JacobianReuse::PerStep;
+                let across = idx == 0
+                    && blk.exact
+                    && self.opts.update == JacobianUpdate::Exact
+                    && self.opts.reuse_a == JacobianReuse::AcrossSteps;
+                let need = if per_step {
+                    // the reused Jacobian's predicted next miss, per pair (f64::max skips
+                    // the NaN of a pair at 0 in both tries, so it is never NaN)
+                    let miss = || {
+                        let (rk, rp) = (&history[k], &history[k.saturating_sub(1)]);
+                        (0..n).fold(0.0f64, |m, i| m.max(rk[i] * rk[i] / rp[i].abs()))
+                    };
+                    !blk.valid || anchor.is_none() || REUSE_SAFETY * miss() >= self.opts.tol
+                } else if across {
+                    !blk.valid || res > REUSE_CONTRACTION * prev_res
+                } else {
+                    !blk.valid
                         || (k > 0 && slow && !refreshed_this_try[idx])
-                        || (blk.exact && self.opts.update == JacobianUpdate::Exact);
+                        || (blk.exact && self.opts.update == JacobianUpdate::Exact)
+                };
+                if need && idx == 0 {
+                    requests += 1;
+                    self.requests_a += 1;
+                    a_fresh_now = true;
+                    if per_step {
+                        anchor = Some(p.clone());
+                    }
+                }
+                let result: Result<(), UnitError> = (|| {
                     if need && blk.exact {
                         if let Err(e) = u.coupled_jacobian(&mut blk.jac) {
                             // A unit that cannot give its derivative at this try (e.g. a replay
@@ -906,6 +991,8 @@ impl Coupler {
                                 blk.jac = fd;
                             }
                         }
+                    } else if per_step {
+                        // the step's Jacobian of a, fetched at `anchor`, is reused as it is
                     } else {
                         if need {
                             fd_steps += Self::fd_block(
@@ -960,12 +1047,34 @@ impl Coupler {
                     )),
                 };
             }
+            // Second-order model of a (optional).
+            let memo = if self.opts.curvature == Curvature::Secant && exact_newton {
+                let obs: Vec<&CurvatureObs> = self
+                    .curv
+                    .iter()
+                    .filter(|c| (c.h - h).abs() <= 1e-9 * h)
+                    .collect();
+                CurvatureModel::fit(n, &obs)
+            } else {
+                None
+            };
+            // JacobianReuse::PerStep: a's Jacobian is that of the try at p - x0
+            let x0: Option<Vec<f64>> = match &anchor {
+                Some(pa) if !a_fresh_now => Some(p.iter().zip(pa).map(|(x, y)| x - y).collect()),
+                _ => None,
+            };
             let mut jm: Vec<f64> = self.blocks[0]
                 .jac
                 .iter()
                 .zip(&self.blocks[1].jac)
                 .map(|(x, y)| x - y)
                 .collect();
+            if let (Some(c), Some(x)) = (&memo, &x0) {
+                // the model's tangent at p: J_a(p - x0) + dQ(x0)
+                let (mut q, mut dq) = (vec![0.0; n], vec![0.0; n * n]);
+                c.eval(x, &mut q, &mut dq);
+                jm.iter_mut().zip(&dq).for_each(|(a, d)| *a += d);
+            }
             let mut dp: Vec<f64> = r.iter().map(|x| -x).collect();
             let solved = if iqn {
                 let cols = self.iqn_columns(&history, &tried);
@@ -981,22 +1090,13 @@ impl Coupler {
                     &history,
                 ));
             }
-            // Second-order model of a and exact solve of b (both optional).
-            let memo = if self.opts.curvature == Curvature::Secant && exact_newton {
-                let obs: Vec<&CurvatureObs> = self
-                    .curv
-                    .iter()
-                    .filter(|c| (c.h - h).abs() <= 1e-9 * h)
-                    .collect();
-                CurvatureModel::fit(n, &obs)
-            } else {
-                None
-            };
+            // The model of a and the exact solve of b (both optional).
             let inner = self.opts.inner_b && exact_newton && self.blocks[1].exact && !iqn;
             if !iqn && (memo.is_some() || inner) {
                 match self.refine_correction(
                     &mut *b,
                     memo.as_ref(),
+                    x0.as_deref(),
                     inner,
                     held,
                     &p_start,
@@ -1029,6 +1129,7 @@ impl Coupler {
             }
             prev_p = Some(p.clone());
             prev_res = res;
+            a_fresh_prev = a_fresh_now;
             for (x, d) in p.iter_mut().zip(&dp) {
                 *x += d;
             }
@@ -1051,7 +1152,8 @@ const INNER_MAX: usize = 12;
 impl Coupler {
     /// Improve the Newton correction `dp` (in: -(J_a - J_b)^-1 r, from the try at `p` with
     /// outputs `va`, `vb` and residual `r`) by solving the model
-    /// M_a(p + s) = va + J_a s + Q(s) (Q: the curvature memo, if any) against b: linearized
+    /// M_a(p + s) = va + J_a s + Q(x0 + s) - Q(x0) (Q: the curvature memo, if any; x0: the
+    /// distance from the try where J_a was fetched, [`JacobianReuse::PerStep`]) against b: linearized
     /// (vb + J_b s) without `inner`, or b itself, stepped with rollback, with `inner`. Returns
     /// b's status and outputs when b was left stepped at p + dp (the next try of a need not
     /// step it). On a failure of the model's iteration `dp` stays the Newton correction.
@@ -1060,6 +1162,7 @@ impl Coupler {
         &self,
         b: &mut dyn Unit,
         memo: Option<&CurvatureModel>,
+        x0: Option<&[f64]>,
         inner: bool,
         held: bool,
         p_start: &[f64],
@@ -1082,6 +1185,11 @@ impl Coupler {
         let mut dq = vec![0.0; n * n];
         let mut vbs = vb.to_vec();
         let mut status = None;
+        let x0 = x0.map(<[f64]>::to_vec).unwrap_or_else(|| vec![0.0; n]);
+        let mut q0 = vec![0.0; n];
+        if let Some(c) = memo {
+            c.eval(&x0, &mut q0, &mut dq);
+        }
         let inner_tol = 1e-2 * self.opts.tol;
         let iters = if inner { INNER_MAX } else { 8 };
         for m in 0..iters {
@@ -1097,7 +1205,11 @@ impl Coupler {
                 }
             }
             match memo {
-                Some(c) => c.eval(&s, &mut q, &mut dq),
+                Some(c) => {
+                    let xs: Vec<f64> = x0.iter().zip(&s).map(|(a, b)| a + b).collect();
+                    c.eval(&xs, &mut q, &mut dq);
+                    q.iter_mut().zip(&q0).for_each(|(a, b)| *a -= b);
+                }
                 None => {
                     q.fill(0.0);
                     dq.fill(0.0);
@@ -1739,6 +1851,54 @@ mod tests {
         let (v_b2, third_b2, _) = curved_run(0.05, 0.5, Curvature::Secant, true);
         assert!(third_b2 <= 3 && third_p2 >= 10, "{third_p2} -> {third_b2}");
         assert!(max_diff(&v_p2, &v_b2) < 1e-6, "{v_p2:?} {v_b2:?}");
+    }
+
+    /// The curved heart and nonlinear circulation of the runs above, with the given reuse of
+    /// a's Jacobian: (final volumes, tries, a's Jacobian requests, max accepted residual).
+    fn reuse_run(reuse_a: JacobianReuse, curvature: Curvature) -> (Vec<f64>, usize, usize, f64) {
+        let (mut heart, mut circ, p0) = setup(true, true);
+        heart.curv = 0.05;
+        circ.nl = 0.5;
+        let opts = CouplingOptions {
+            tol: 1e-7,
+            predictor: Predictor::Constant,
+            update: JacobianUpdate::Exact,
+            curvature,
+            inner_b: true,
+            reuse_a,
+            ..Default::default()
+        };
+        let (c, reps) = run(&mut heart, &mut circ, p0, opts, 0.02, 1.0);
+        assert_eq!(reps.len(), 50, "no halvings");
+        let tries = reps.iter().map(|r| r.iterations).sum();
+        let req: usize = reps.iter().map(|r| r.jacobian_requests).sum();
+        assert_eq!(req, c.requests_a, "no failed attempts");
+        let res = reps.iter().map(|r| r.residual).fold(0.0, f64::max);
+        (circ.v.clone(), tries, req, res)
+    }
+
+    #[test]
+    fn per_step_jacobian_asks_once_per_step_and_converges_to_the_same_solution() {
+        for curvature in [Curvature::Secant, Curvature::None] {
+            let (v_old, tries_old, req_old, res_old) =
+                reuse_run(JacobianReuse::EveryTry, curvature);
+            let (v_new, tries_new, req_new, res_new) = reuse_run(JacobianReuse::PerStep, curvature);
+            eprintln!(
+                "{curvature:?}: tries {tries_old} -> {tries_new}, requests {req_old} -> {req_new}"
+            );
+            assert!(res_old < 1e-7 && res_new < 1e-7);
+            // a true Newton asks after every failed try
+            assert_eq!(req_old, tries_old - 50);
+            // every step needs one (the constant predictor's first try misses by the step's
+            // change); a second only where the reuse is predicted to miss
+            assert!(
+                req_new >= 50 && req_new < req_old,
+                "{curvature:?}: {req_old} -> {req_new}"
+            );
+            // the reused Jacobian costs at most one try in ten steps here
+            assert!(tries_new <= tries_old + 5, "{tries_old} -> {tries_new}");
+            assert!(max_diff(&v_old, &v_new) < 1e-6, "{v_old:?} {v_new:?}");
+        }
     }
 }
 

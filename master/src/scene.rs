@@ -111,6 +111,12 @@ pub struct CouplingSection {
     /// With "exact": "exact" (default) solves the circulation by its own Newton iteration with
     /// rollback against the heart's model before each heart try; "linearized" uses its dV/dp.
     pub circulation_solve: Option<String>,
+    /// With "exact": how often the heart's dV/dp is asked within a step. "per-step" (default):
+    /// once, after the step's first failed try; the later tries reuse it with the curvature
+    /// model's correction, and ask again only where the reuse is predicted to miss the
+    /// tolerance. "every-try": after every failed try (a true Newton at every try). "across-steps":
+    /// kept across steps with Broyden updates, asked again when a try contracted less than 100x.
+    pub heart_jacobian: Option<String>,
     pub pairs: Vec<PairSection>,
 }
 
@@ -405,6 +411,14 @@ impl LoadedScene {
                 return Err(self.err(
                     "coupling.circulation_solve",
                     format!("{p:?}; allowed: \"exact\", \"linearized\""),
+                ));
+            }
+            if let Some(p) = &c.heart_jacobian
+                && !matches!(p.as_str(), "per-step" | "every-try" | "across-steps")
+            {
+                return Err(self.err(
+                    "coupling.heart_jacobian",
+                    format!("{p:?}; allowed: \"per-step\", \"every-try\", \"across-steps\""),
                 ));
             }
             if c.pairs.is_empty() {
@@ -713,6 +727,11 @@ pairs = [{ input = "p_LV", output = "V_LV", initial_pressure = 8.0 }]
                 "[coupling]",
                 "[coupling]\ncirculation_solve = \"implicit\"",
                 &["coupling.circulation_solve", "\"exact\", \"linearized\""],
+            ),
+            (
+                "[coupling]",
+                "[coupling]\nheart_jacobian = \"never\"",
+                &["coupling.heart_jacobian", "\"per-step\", \"every-try\""],
             ),
             (
                 "path = \"h.fmu\"",

@@ -4,7 +4,7 @@
 //! their state, which the rollback of every coupling iteration needs).
 
 use crate::coupling::{
-    CouplingOptions, Curvature, InputHold, JacobianSource, JacobianUpdate, Predictor,
+    CouplingOptions, Curvature, InputHold, JacobianReuse, JacobianSource, JacobianUpdate, Predictor,
 };
 use crate::fmu::CoupledView;
 use crate::model_description::VarType;
@@ -109,6 +109,11 @@ pub(super) fn pair(
                 _ => Curvature::Secant,
             },
             inner_b: !matches!(c.circulation_solve.as_deref(), Some("linearized")),
+            reuse_a: match c.heart_jacobian.as_deref() {
+                Some("every-try") => JacobianReuse::EveryTry,
+                Some("across-steps") => JacobianReuse::AcrossSteps,
+                _ => JacobianReuse::PerStep,
+            },
             jacobian_a: jac_source(sc.fmu[ia].jacobian.as_deref()),
             jacobian_b: jac_source(sc.fmu[ib].jacobian.as_deref()),
             ..Default::default()

@@ -520,6 +520,14 @@ impl<'s> Stepper<'s> {
                     }
                 ));
             }
+            if s.steps > 0 {
+                s.notes.push(format!(
+                    "Jacobian requests of {}: {} ({:.3} per step)",
+                    self.members[pr.ia].name,
+                    c.requests_a,
+                    c.requests_a as f64 / s.steps as f64
+                ));
+            }
         }
         for m in &mut self.members {
             let _ = m.inst.terminate();

@@ -102,7 +102,7 @@ impl Recorder {
             ts: CsvFile::create(&out_dir.join("timeseries.csv"), &header.join(","))?,
             cp: CsvFile::create(
                 &out_dir.join("coupling.csv"),
-                "step,t,h,iterations,residual_mL,rollbacks,fd_steps",
+                "step,t,h,iterations,residual_mL,rollbacks,fd_steps,jacobian_requests,first_residual_mL",
             )?,
         })
     }
@@ -143,8 +143,16 @@ impl Recorder {
     /// One coupling.csv row per accepted substep of communication step `step` (1-based).
     pub fn substep(&mut self, step: usize, r: &StepReport) {
         self.cp.line(&format!(
-            "{},{},{},{},{:e},{},{}",
-            step, r.t, r.h, r.iterations, r.residual, r.rollbacks, r.fd_steps
+            "{},{},{},{},{:e},{},{},{},{:e}",
+            step,
+            r.t,
+            r.h,
+            r.iterations,
+            r.residual,
+            r.rollbacks,
+            r.fd_steps,
+            r.jacobian_requests,
+            r.first_residual
         ));
     }
 
