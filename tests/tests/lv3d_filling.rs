@@ -1,96 +1,243 @@
-//! Physiological filling of the 3D LV (issue 15) on the coarse locking-free scene
-//! (models/scenes/lv-ellipsoid-coarse-anp.toml: ANP, the momentum form of the valve inertance,
-//! tension-only fibres and the calibration of docs/verification-lv3d.md, "Physiological filling"):
-//! two beats from the circulation's initial state through `cosim run`, and the filling targets of
-//! issue 15 checked on beat 2 (the first with the model's own end-diastolic state), with the
-//! definitions of docs/lv3d_filling_metrics.py computed here from timeseries.csv.
+//! Physiological filling of the 3D LV at its limit cycle (issue 15) on the coarse locking-free
+//! scene (models/scenes/lv-ellipsoid-coarse-anp.toml: ANP, the momentum form of the valve
+//! inertance, tension-only fibres, eq:Sa's length dependence and kinetics and the calibration of
+//! docs/verification-lv3d.md, "Physiological filling" and "Limit cycle"): the scene from the
+//! circulation's initial state through `cosim run` with `stop_at_limit_cycle`, up to 20 beats,
+//! the max |second difference| of p_LV below 5 mmHg in every beat, and issue 15's filling targets
+//! checked on the limit-cycle beat, with the definitions of docs/lv3d_filling_metrics.py computed
+//! here from timeseries.csv.
 mod cosim_common;
 use cosim_common::*;
+use master::report::Table;
 use master::run::{RunOptions, run_scene};
 
-#[test]
-fn coarse_anp_scene_fills_in_an_e_and_an_a_wave() {
-    let s = scene("models/scenes/lv-ellipsoid-coarse-anp.toml");
-    let out = out_dir("lv-ellipsoid-coarse-anp-filling");
-    let t0 = std::time::Instant::now();
-    let r = run_scene(
-        &s,
-        &RunOptions {
-            out: Some(out.clone()),
-            beats: Some(2),
-            ..Default::default()
-        },
-    )
-    .expect("run");
-    assert!(r.ok(), "stopped: {:?}", r.stopped);
-    let cp = table(&out.join("coupling.csv"));
-    let res = cp.col("residual_mL").unwrap();
-    assert!(res.iter().all(|&x| x < 1e-7));
-    let ts = table(&out.join("timeseries.csv"));
+/// One beat's numbers (docs/lv3d_filling_metrics.py's definitions).
+#[derive(Debug)]
+struct Beat {
+    edv: f64,
+    esv: f64,
+    ef: f64,
+    p_peak: f64,
+    p_min: f64,
+    /// p_LV at the onset of the isovolumic contraction (mmHg): the last sample before dp/dt rises
+    /// above 10 % of its maximum (after the A wave, before the upstroke, where a catheter reads
+    /// the LVEDP); p_LV at EDV (`edp_at_edv`) already carries the first milliseconds of the
+    /// contraction, because the closing mitral valve lets a few tenths of a mL in after it starts
+    edp: f64,
+    edp_at_edv: f64,
+    /// EDV minus V_LV at the beat start (the lumped atria contract after it)
+    kick: f64,
+    /// peak mitral flow in the first 0.25 s (A) and in the second half (E) of the beat, mL/s
+    a: f64,
+    e: f64,
+    /// EDV minus V_LV at aortic opening: what flows back through the closing mitral valve
+    mr: f64,
+    la_min: f64,
+    /// p_LV at its peak minus p_LV 50 ms later (an early-ejection spike falls fast)
+    spike: f64,
+    /// isovolumic contraction: last mitral closure (zeta < 0.01) to aortic opening, s
+    ivc: f64,
+    /// max |p_{k+1} - 2 p_k + p_{k-1}| over the beat's accepted steps, mmHg
+    d2: f64,
+}
+
+fn beat(ts: &Table, b: usize, tc: f64) -> Beat {
     let col = |k: &str| ts.col(k).unwrap().to_vec();
     let (t, v, p) = (col("time"), col("heart.V_LV"), col("p_LV"));
-    let (qm, za) = (col("circulation.Q_Mitral"), col("circulation.zeta_Aortic"));
+    let (qm, za, zm) = (
+        col("circulation.Q_Mitral"),
+        col("circulation.zeta_Aortic"),
+        col("circulation.zeta_Mitral"),
+    );
     let vla = col("heart.V_LA");
-    let tc = 1.2;
+    let t0 = b as f64 * tc;
     let idx: Vec<usize> = (0..t.len())
-        .filter(|&i| t[i] >= tc - 1e-9 && t[i] <= 2.0 * tc + 1e-9)
+        .filter(|&i| t[i] >= t0 - 1e-9 && t[i] <= t0 + tc + 1e-9)
         .collect();
-    let rel = |i: usize| t[i] - tc;
+    let rel = |i: usize| t[i] - t0;
     let max = |it: &mut dyn Iterator<Item = f64>| it.fold(f64::MIN, f64::max);
     let min = |it: &mut dyn Iterator<Item = f64>| it.fold(f64::MAX, f64::min);
     let iopen = *idx
         .iter()
         .find(|&&i| za[i] > 0.01 && rel(i) > 0.05)
-        .expect("the aortic valve opens in beat 2");
+        .expect("the aortic valve opens");
     let filling: Vec<usize> = idx.iter().copied().filter(|&i| i < iopen).collect();
-    let edv = max(&mut filling.iter().map(|&i| v[i]));
+    let ied = *filling
+        .iter()
+        .max_by(|&&i, &&j| v[i].total_cmp(&v[j]))
+        .unwrap();
+    let edv = v[ied];
     let esv = min(&mut idx.iter().map(|&i| v[i]));
-    let ef = 100.0 * (edv - esv) / edv;
-    let p_peak = max(&mut idx.iter().map(|&i| p[i]));
-    let p_min = min(&mut idx.iter().map(|&i| p[i]));
-    let kick = edv - v[idx[0]];
-    let a = max(&mut idx.iter().filter(|&&i| rel(i) < 0.25).map(|&i| qm[i]));
-    let e = max(&mut idx.iter().filter(|&&i| rel(i) >= tc / 2.0).map(|&i| qm[i]));
-    let mr = edv - v[iopen];
-    let (la_min, la_max) = (
-        min(&mut idx.iter().map(|&i| vla[i])),
-        max(&mut idx.iter().map(|&i| vla[i])),
-    );
     let ipk = *idx.iter().max_by(|&&i, &&j| p[i].total_cmp(&p[j])).unwrap();
     let i50 = *idx
         .iter()
         .rfind(|&&i| i >= ipk && t[i] - t[ipk] <= 0.05 + 1e-9)
         .unwrap();
-    let spike = p[ipk] - p[i50];
+    let iclose = filling
+        .iter()
+        .copied()
+        .rfind(|&i| zm[i] >= 0.01)
+        .map_or(idx[0], |i| i + 1);
+    let dpdt = |i: usize| (p[i] - p[i - 1]) / (t[i] - t[i - 1]);
+    let dpdt_max = idx
+        .iter()
+        .filter(|&&i| i > idx[0])
+        .map(|&i| dpdt(i))
+        .fold(f64::MIN, f64::max);
+    let mut ion = iopen - 1;
+    while ion > idx[0] + 1 && dpdt(ion) >= 0.1 * dpdt_max {
+        ion -= 1;
+    }
+    let d2 = idx
+        .iter()
+        .filter(|&&i| i > 0 && i + 1 < t.len())
+        .map(|&i| (p[i + 1] - 2.0 * p[i] + p[i - 1]).abs())
+        .fold(0.0, f64::max);
+    Beat {
+        edv,
+        esv,
+        ef: 100.0 * (edv - esv) / edv,
+        p_peak: p[ipk],
+        p_min: min(&mut idx.iter().map(|&i| p[i])),
+        edp: p[ion],
+        edp_at_edv: p[ied],
+        kick: edv - v[idx[0]],
+        a: max(&mut idx.iter().filter(|&&i| rel(i) < 0.25).map(|&i| qm[i])),
+        e: max(&mut idx.iter().filter(|&&i| rel(i) >= tc / 2.0).map(|&i| qm[i])),
+        mr: edv - v[iopen],
+        la_min: min(&mut idx.iter().map(|&i| vla[i])),
+        spike: p[ipk] - p[i50],
+        ivc: t[iopen] - t[iclose],
+        d2,
+    }
+}
+
+#[test]
+fn coarse_anp_scene_reaches_a_physiological_limit_cycle() {
+    let v = variant(
+        "models/scenes/lv-ellipsoid-coarse-anp.toml",
+        "lv-anp-limit-cycle",
+        &[
+            (
+                "path = \"lv-ellipsoid-coarse-anp.toml\"",
+                "path = \"@self\"",
+            ),
+            ("stop_at_limit_cycle = false", "stop_at_limit_cycle = true"),
+            ("vtu_interval = 0.05", "vtu_interval = 0.0"),
+        ],
+    );
+    let out = out_dir("lv-ellipsoid-coarse-anp-limit-cycle");
+    let t0 = std::time::Instant::now();
+    let r = run_scene(
+        &v,
+        &RunOptions {
+            out: Some(out.clone()),
+            beats: Some(20),
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    assert!(r.ok(), "stopped: {:?}", r.stopped);
     eprintln!(
-        "beat 2: EDV {edv:.1} ESV {esv:.1} EF {ef:.1} %, p_LV {p_min:.1}..{p_peak:.1} mmHg, E {e:.0} A {a:.0} mL/s, \
-         kick {kick:.1} mL ({:.1} % EDV), pre-ejection MR {mr:.2} mL, LA {la_min:.1}-{la_max:.1} mL, \
-         peak - p(+50 ms) {spike:.1} mmHg; {:.1} s wall",
-        100.0 * kick / edv,
-        t0.elapsed().as_secs_f64()
+        "coarse ANP: {:.1} s wall, {} steps, {:.3} tries/step, limit cycle declared at the end of beat {:?}",
+        t0.elapsed().as_secs_f64(),
+        r.steps,
+        r.mean_iterations,
+        r.limit_cycle_beat
     );
-    // issue 15's targets
-    assert!(p_min >= -5.0, "suction {p_min} mmHg deeper than -5");
-    assert!((50.0..=70.0).contains(&ef), "EF {ef} %");
-    assert!((100.0..=130.0).contains(&p_peak), "peak p_LV {p_peak} mmHg");
+    let n = r
+        .limit_cycle_beat
+        .expect("limit cycle declared within 20 beats");
     assert!(
-        a > 100.0 && e > a,
-        "E {e} / A {a} mL/s: no A wave or E/A < 1"
+        (r.t_end - n as f64 * 1.2).abs() < 1e-9,
+        "stop_at_limit_cycle: the run ended at {} s",
+        r.t_end
     );
-    // issue 15 asks 10-20 %; the scene reaches the lower edge (measured 9.7-10.1 % in beats 1-3,
-    // 0 with the paper's valves, docs/verification-lv3d.md "Physiological filling")
+    let cp = table(&out.join("coupling.csv"));
+    assert!(cp.col("residual_mL").unwrap().iter().all(|&x| x < 1e-7));
+    // the heart's tries: 2 per step (measured 2.00-2.01 per beat)
     assert!(
-        kick >= 0.09 * edv && kick <= 0.2 * edv,
-        "atrial kick {kick} mL of EDV {edv}"
+        r.mean_iterations < 2.1,
+        "{} tries per step",
+        r.mean_iterations
     );
-    assert!(la_min >= 25.0, "the LA is sucked to {la_min} mL");
+    let ts = table(&out.join("timeseries.csv"));
+    // the unloaded (stress-free) cavity volume V0 = the EDPVR at 0 mmHg
+    let edpvr = table(&out.join("lv3d").join("edpvr.csv"));
+    assert_eq!(edpvr.col("p_mmHg").unwrap()[0], 0.0);
+    let v0 = edpvr.col("V_mL").unwrap()[0];
+    let mut last = None;
+    for b in 0..n {
+        let m = beat(&ts, b, 1.2);
+        eprintln!(
+            "beat {}: EDV {:.1} ESV {:.1} (V0 {v0:.1}) EF {:.1} %, p_LV {:.1}..{:.1}, EDP {:.1} (at EDV {:.1}) mmHg, E {:.0} A {:.0} mL/s, \
+             kick {:.1} mL ({:.1} % EDV), IVC {:.0} ms, MR {:.2} mL, LA min {:.1} mL, spike {:.1}, max |2nd diff| {:.2} mmHg",
+            b + 1,
+            m.edv,
+            m.esv,
+            m.ef,
+            m.p_min,
+            m.p_peak,
+            m.edp,
+            m.edp_at_edv,
+            m.e,
+            m.a,
+            m.kick,
+            100.0 * m.kick / m.edv,
+            1e3 * m.ivc,
+            m.mr,
+            m.la_min,
+            m.spike,
+            m.d2
+        );
+        // issue 15: no step-to-step oscillation in any beat
+        assert!(
+            m.d2 < 5.0,
+            "beat {}: max |2nd difference| {} mmHg",
+            b + 1,
+            m.d2
+        );
+        last = Some(m);
+    }
+    // issue 15's filling targets at the limit cycle
+    let m = last.unwrap();
     assert!(
-        mr < 2.0,
-        "{mr} mL flow back through the closing mitral valve"
+        v0 < m.esv,
+        "stress-free volume {v0} mL not below ESV {}",
+        m.esv
     );
-    // the paper's lumped scene falls by 6-7 mmHg by the same measure, this scene with S_peak 150 kPa by 10-12
+    assert!(m.p_min >= -5.0, "suction {} mmHg deeper than -5", m.p_min);
+    assert!((50.0..=70.0).contains(&m.ef), "EF {} %", m.ef);
     assert!(
-        spike < 8.0,
-        "p_LV falls by {spike} mmHg within 50 ms of its peak"
+        (100.0..=130.0).contains(&m.p_peak),
+        "peak p_LV {}",
+        m.p_peak
+    );
+    assert!((5.0..=15.0).contains(&m.edp), "EDP {} mmHg", m.edp);
+    assert!(m.a > 100.0 && m.e > m.a, "E {} / A {} mL/s", m.e, m.a);
+    assert!(
+        m.kick >= 0.10 * m.edv && m.kick <= 0.20 * m.edv,
+        "atrial kick {} mL of EDV {}",
+        m.kick,
+        m.edv
+    );
+    // a human LA's minimum volume is 15-30 mL (before the filling calibration the LA was sucked to 5 mL)
+    assert!(m.la_min >= 20.0, "the LA is sucked to {} mL", m.la_min);
+    assert!(
+        m.mr < 2.0,
+        "{} mL flow back through the closing mitral valve",
+        m.mr
+    );
+    // a normal isovolumic contraction lasts 30-60 ms (238 ms before eq:Sa's kinetics were calibrated)
+    assert!(
+        (0.02..=0.08).contains(&m.ivc),
+        "isovolumic contraction {} ms",
+        1e3 * m.ivc
+    );
+    // the paper's lumped scene falls by 6-7 mmHg by the same measure
+    assert!(
+        m.spike < 8.0,
+        "p_LV falls by {} mmHg within 50 ms of its peak",
+        m.spike
     );
 }
