@@ -322,12 +322,18 @@ impl Heart {
         Ok(())
     }
 
-    /// Write the four-chamber body's cost split to `timings.csv` in its output folder (the 3D
-    /// LV writes its own, `SolidLv::write_timings`): initialization, step solves and dV/dp
-    /// requests (wall, s) with the step solver's assembly / factorization / GMRES (triangular
-    /// solves included) split and counters, field output, and the process's peak resident
-    /// memory so far. Called at fmi2Terminate; no-op without a body or output folder.
+    /// Write the 3D heart's cost split to `timings.csv` in its output folder at fmi2Terminate
+    /// (issue 12: no file writes in `Drop`). The 3D LV has its own, `SolidLv::write_timings`;
+    /// the four-chamber body's: initialization, step solves and dV/dp requests (wall, s) with
+    /// the step solver's assembly / factorization / GMRES (triangular solves included) split
+    /// and counters, field output, and the process's peak resident memory so far. No-op
+    /// without a 3D solid or an output folder.
     pub fn write_timings(&self) -> Result<(), String> {
+        if let Some(lv) = &self.solid {
+            lv.lock()
+                .map_err(|_| "3D LV solver poisoned".to_string())?
+                .write_timings()?;
+        }
         let Some(b) = &self.body else { return Ok(()) };
         let b = b
             .lock()

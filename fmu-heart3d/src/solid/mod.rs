@@ -893,12 +893,6 @@ pub fn state_from_bytes(b: &[u8]) -> Result<(State, usize), String> {
     ))
 }
 
-impl Drop for SolidLv {
-    fn drop(&mut self) {
-        let _ = self.write_timings();
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
