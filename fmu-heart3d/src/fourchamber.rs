@@ -17,7 +17,17 @@
 //! conductivity_factor = 1.0             # atrial conductivity x k (paper: 1, 0.75, 0.5)
 //! [heart.case_activation]
 //! ep_levels = 0                         # EP mesh refinement levels of anatomy::case_activation
+//! [heart.myocardium]                    # passive law of LV, RV, LA, RA (default tab:PassiveMech)
+//! mu = 325.56                           # Pa, eq:usyk
+//! alpha = 22.0
+//! tension_only = "none"                 # or "f", "fs", "fsn": those diagonal terms of Q only in tension
+//! [heart.active]                        # eq:Sa S_peak per chamber (Pa; default tab:ActiveTension)
+//! S_peak_LV = 450e3
+//! S_peak_RV = 900e3
+//! S_peak_LA = 80e3
+//! S_peak_RA = 50e3
 //! [heart.solid]
+//! formulation = "P1"                    # or "ANP" (averaged nodal pressure: no volumetric locking)
 //! unloading = true                      # unload all 3D cavities to the diastatic pressures
 //! unloading_tol = 1e-5                  # m
 //! rho_inf = 0.5                         # generalized-alpha
@@ -66,7 +76,26 @@ pub struct CaseActivationTable {
 
 #[derive(Debug, Clone, Default, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
+pub struct MyocardiumTable {
+    pub mu: Option<f64>,
+    pub alpha: Option<f64>,
+    pub tension_only: Option<String>,
+}
+
+#[allow(non_snake_case)]
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ActiveTable {
+    pub S_peak_LV: Option<f64>,
+    pub S_peak_RV: Option<f64>,
+    pub S_peak_LA: Option<f64>,
+    pub S_peak_RA: Option<f64>,
+}
+
+#[derive(Debug, Clone, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct BodyTable {
+    pub formulation: Option<String>,
     pub unloading: Option<bool>,
     pub unloading_tol: Option<f64>,
     pub rho_inf: Option<f64>,
@@ -90,6 +119,14 @@ pub struct FourChamberSpec {
     pub scar_anisotropic: bool,
     pub conductivity_factor: f64,
     pub ep_levels: u32,
+    /// P1 (the paper's) or the averaged nodal pressure
+    pub formulation: mechanics::Formulation,
+    /// eq:usyk mu (Pa) and alpha of the myocardium, and its tension-only diagonal terms (f, s, n)
+    pub myo_mu: f64,
+    pub myo_alpha: f64,
+    pub tension_only: [bool; 3],
+    /// eq:Sa S_peak (Pa) of LV, RV, LA, RA
+    pub s_peak: [f64; 4],
     pub unloading: bool,
     pub unloading_tol: f64,
     pub rho_inf: f64,
@@ -113,6 +150,8 @@ pub struct Tables<'a> {
     pub scar: Option<&'a ScarTable>,
     pub atria: Option<&'a AtriaTable>,
     pub case_activation: Option<&'a CaseActivationTable>,
+    pub myocardium: Option<&'a MyocardiumTable>,
+    pub active: Option<&'a ActiveTable>,
     pub solid: Option<&'a BodyTable>,
 }
 
@@ -165,6 +204,62 @@ impl FourChamberSpec {
             );
         }
         let s = t.solid.cloned().unwrap_or_default();
+        let formulation = match s.formulation.as_deref() {
+            None | Some("P1") => mechanics::Formulation::P1,
+            Some("ANP") => mechanics::Formulation::AveragedNodalPressure,
+            Some(f) => {
+                return bad(
+                    "solid.formulation",
+                    format!("{f:?}; allowed: \"P1\", \"ANP\""),
+                );
+            }
+        };
+        let paper = mechanics::laws::Usyk::myocardium();
+        let m = t.myocardium.cloned().unwrap_or_default();
+        let myo_mu = m.mu.unwrap_or(paper.mu);
+        if !(1.0..=1e5).contains(&myo_mu) {
+            return bad(
+                "myocardium.mu",
+                format!("must be in [1, 1e5] Pa, got {myo_mu}"),
+            );
+        }
+        let myo_alpha = m.alpha.unwrap_or(paper.alpha);
+        if !(0.1..=200.0).contains(&myo_alpha) {
+            return bad(
+                "myocardium.alpha",
+                format!("must be in [0.1, 200], got {myo_alpha}"),
+            );
+        }
+        let tension_only = match m.tension_only.as_deref() {
+            None | Some("none") => [false; 3],
+            Some("f") => [true, false, false],
+            Some("fs") => [true, true, false],
+            Some("fsn") => [true, true, true],
+            Some(x) => {
+                return bad(
+                    "myocardium.tension_only",
+                    format!("{x:?}; allowed: \"none\" (eq:usyk), \"f\", \"fs\", \"fsn\""),
+                );
+            }
+        };
+        let a = t.active.cloned().unwrap_or_default();
+        let mut s_peak = Chamber3d::ALL.map(|c| c.active().s_peak);
+        for (i, (k, v)) in [
+            ("active.S_peak_LV", a.S_peak_LV),
+            ("active.S_peak_RV", a.S_peak_RV),
+            ("active.S_peak_LA", a.S_peak_LA),
+            ("active.S_peak_RA", a.S_peak_RA),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            if let Some(x) = v {
+                if !(0.0..=1e7).contains(&x) {
+                    return bad(k, format!("must be in [0, 1e7] Pa, got {x}"));
+                }
+                s_peak[i] = x;
+            }
+        }
         let unloading_tol = s.unloading_tol.unwrap_or(1e-5);
         if !(unloading_tol > 0.0 && unloading_tol <= 1e-3) {
             return bad(
@@ -221,6 +316,11 @@ impl FourChamberSpec {
             scar_anisotropic: scar.anisotropic.unwrap_or(false),
             conductivity_factor: k,
             ep_levels,
+            formulation,
+            myo_mu,
+            myo_alpha,
+            tension_only,
+            s_peak,
             unloading: s.unloading.unwrap_or(true),
             unloading_tol,
             rho_inf,
@@ -233,6 +333,24 @@ impl FourChamberSpec {
             cycle_length,
             output: None,
         })
+    }
+}
+
+impl FourChamberSpec {
+    /// The myocardium's eq:usyk law with the scene's mu, alpha and tension-only terms.
+    pub fn myocardium(&self) -> mechanics::laws::Usyk {
+        let mut m = mechanics::laws::Usyk::myocardium().with_tension_only(self.tension_only);
+        m.mu = self.myo_mu;
+        m.alpha = self.myo_alpha;
+        m
+    }
+    /// tab:ActiveTension per chamber with the scene's S_peak.
+    pub fn active(&self) -> [mechanics::active::ActiveParams; 4] {
+        let mut a = Chamber3d::ALL.map(|c| c.active());
+        for (p, s) in a.iter_mut().zip(self.s_peak) {
+            p.s_peak = s;
+        }
+        a
     }
 }
 
@@ -366,6 +484,9 @@ impl FourChamber {
             scar_anisotropic: spec.scar_anisotropic,
             lesions: act.ablated.iter().any(|&b| b).then(|| act.ablated.clone()),
             contact: spec.contact.then(Default::default),
+            formulation: spec.formulation,
+            myocardium: spec.myocardium(),
+            active: spec.active(),
             ..Default::default()
         };
         let body = HeartBody::load(&spec.mesh, &cfg).map_err(|e| heart_err("heart.mesh", e))?;
@@ -688,6 +809,30 @@ mod tests {
                     "[heart]\n{m}[heart.solid]\nrayleigh_alpha2 = -1\n[heart.LV]\nmodel = \"3d\"\n"
                 ),
                 vec!["heart.solid.rayleigh_alpha2", "[0, 0.1] s"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.solid]\nformulation = \"Q2\"\n[heart.LV]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.solid.formulation", "\"ANP\""],
+            ),
+            (
+                format!("[heart]\n{m}[heart.myocardium]\nmu = 0\n[heart.LV]\nmodel = \"3d\"\n"),
+                vec!["heart.myocardium.mu", "[1, 1e5] Pa"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.myocardium]\ntension_only = \"x\"\n[heart.LV]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.myocardium.tension_only", "\"fsn\""],
+            ),
+            (
+                format!("[heart]\n{m}[heart.active]\nS_peak_RA = -1\n[heart.LV]\nmodel = \"3d\"\n"),
+                vec!["heart.active.S_peak_RA", "[0, 1e7] Pa"],
+            ),
+            (
+                "[heart]\n[heart.myocardium]\nmu = 100\n".into(),
+                vec!["heart.myocardium", "needs heart.mesh"],
             ),
         ] {
             let e = HeartScene::parse(&text, Path::new("x.toml")).unwrap_err();

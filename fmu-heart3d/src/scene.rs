@@ -18,7 +18,8 @@
 //!
 //! With `heart.mesh` set (the synthetic four-chamber mesh), every chamber with `model = "3d"` is
 //! a cavity of one four-chamber body (`crate::fourchamber`, its keys `heart.lesions`,
-//! `heart.scar`, `heart.atria`, `heart.case_activation`, `heart.solid`); without it only the LV can
+//! `heart.scar`, `heart.atria`, `heart.case_activation`, `heart.myocardium`, `heart.active`,
+//! `heart.solid`); without it only the LV can
 //! be 3D (the ellipsoid of `crate::solid`). A lumped-only scene loads no mesh. Every table rejects unknown keys; errors name the file,
 //! the key and the allowed range.
 
@@ -87,6 +88,8 @@ struct HeartTable {
     scar: Option<crate::fourchamber::ScarTable>,
     atria: Option<crate::fourchamber::AtriaTable>,
     case_activation: Option<crate::fourchamber::CaseActivationTable>,
+    myocardium: Option<crate::fourchamber::MyocardiumTable>,
+    active: Option<crate::fourchamber::ActiveTable>,
     solid: Option<crate::fourchamber::BodyTable>,
 }
 
@@ -215,6 +218,8 @@ impl HeartScene {
                     scar: h.scar.as_ref(),
                     atria: h.atria.as_ref(),
                     case_activation: h.case_activation.as_ref(),
+                    myocardium: h.myocardium.as_ref(),
+                    active: h.active.as_ref(),
                     solid: h.solid.as_ref(),
                 };
                 let spec = crate::fourchamber::FourChamberSpec::from_tables(
@@ -232,6 +237,8 @@ impl HeartScene {
                     ("scar", h.scar.is_some()),
                     ("atria", h.atria.is_some()),
                     ("case_activation", h.case_activation.is_some()),
+                    ("myocardium", h.myocardium.is_some()),
+                    ("active", h.active.is_some()),
                     ("solid", h.solid.is_some()),
                 ] {
                     if set {

@@ -4,6 +4,10 @@
 //! chamber (fig:EDPVR) as CSV and the unloading history on stderr.
 //!
 //!     cargo run --release -p heart --example init -- [mesh.msh] [OUT.csv] [TOL_M=1e-5] [N=8]
+//!
+//! The body's calibration from the environment (defaults: the paper's): `FC_FORMULATION=ANP`,
+//! `FC_MU` (Pa), `FC_ALPHA`, `FC_TENSION_ONLY=f`; `FC_INFLATE_ONLY=1` only inflates the input
+//! geometry to the diastatic pressures (the first inflation of the unloading) and reports it.
 
 use heart::{BodyConfig, HeartBody, HeartSolid};
 use std::time::Instant;
@@ -19,7 +23,47 @@ fn main() {
     let out = a.get(2).cloned().unwrap_or("edpvr.csv".into());
     let tol: f64 = a.get(3).map_or(1e-5, |s| s.parse().unwrap());
     let n: usize = a.get(4).map_or(8, |s| s.parse().unwrap());
-    let body = HeartBody::load(&path, &BodyConfig::default()).unwrap();
+    let env = |k: &str| std::env::var(k).ok();
+    let mut cfg = BodyConfig::default();
+    if env("FC_FORMULATION").as_deref() == Some("ANP") {
+        cfg.formulation = mechanics::Formulation::AveragedNodalPressure;
+    }
+    if let Some(m) = env("FC_MU") {
+        cfg.myocardium.mu = m.parse().unwrap();
+    }
+    if let Some(a) = env("FC_ALPHA") {
+        cfg.myocardium.alpha = a.parse().unwrap();
+    }
+    if env("FC_TENSION_ONLY").as_deref() == Some("f") {
+        cfg.myocardium.tension_only = [true, false, false];
+    }
+    eprintln!(
+        "body: {:?}, myocardium mu {} alpha {} tension-only {:?}",
+        cfg.formulation, cfg.myocardium.mu, cfg.myocardium.alpha, cfg.myocardium.tension_only
+    );
+    let body = HeartBody::load(&path, &cfg).unwrap();
+    if env("FC_INFLATE_ONLY").is_some() {
+        let p = heart::unload::diastatic_pressures(&body);
+        let mut s = HeartSolid::new(body).unwrap();
+        for steps in [4, 16] {
+            let w = Instant::now();
+            let r = s.inflate(&p, steps);
+            eprintln!(
+                "inflation to the diastatic pressures in {steps} increments: {:?} ({:.0} s), V {:?} mL",
+                r.as_ref().map(|r| (r.iterations, r.halvings, r.load_steps)),
+                w.elapsed().as_secs_f64(),
+                s.volumes()
+                    .iter()
+                    .map(|v| (v * 1e8).round() / 100.0)
+                    .collect::<Vec<_>>()
+            );
+            if r.is_ok() {
+                break;
+            }
+            s = HeartSolid::new(s.body.clone()).unwrap();
+        }
+        return;
+    }
     let p = heart::unload::diastatic_pressures(&body);
     let w = Instant::now();
     let un = heart::unload::unload_with(

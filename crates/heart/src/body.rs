@@ -4,7 +4,8 @@
 //!
 //! * LV, RV, LA, RA: eq:usyk (mu 325.56 Pa, alpha 22, kappa 1e6 Pa) with the fibres of
 //!   `crates/anatomy` (LDRB ventricles, rule-based atria) and the chamber's eq:Sa parameters
-//!   (tab:ActiveTension);
+//!   (tab:ActiveTension); both configurable ([`BodyConfig::myocardium`], [`BodyConfig::active`])
+//!   for a calibration whose deviations the scene documents;
 //! * valves, vessels, peri_apical: eq:NH (mu 1e6, 14.9e3, 2e3 Pa; kappa 1e6 Pa);
 //!   peri_basal: eq:NH with the smaller bulk modulus 5e4 Pa of the atrial and basal pericardium;
 //! * scar on the lesion tets of a case: eq:usyk with mu x2, alpha x5 (both factors configurable)
@@ -118,6 +119,11 @@ pub struct BodyConfig {
     pub formulation: Formulation,
     pub dynamics: Dynamics,
     pub newton: NewtonOptions,
+    /// passive law of the four myocardial regions (default tab:PassiveMech's eq:usyk); the scar
+    /// keeps the paper's values (mu x factor, alpha x factor of tab:PassiveMech)
+    pub myocardium: Usyk,
+    /// eq:Sa parameters of LV, RV, LA, RA (in [`Chamber::ALL`] order; default tab:ActiveTension)
+    pub active: [ActiveParams; 4],
 }
 
 impl Default for BodyConfig {
@@ -137,6 +143,8 @@ impl Default for BodyConfig {
                 max_iter: 25,
                 ..Default::default()
             },
+            myocardium: myocardium(),
+            active: Chamber::ALL.map(Chamber::active),
         }
     }
 }
@@ -216,6 +224,38 @@ fn check_factor(file: &Path, key: &str, v: f64) -> Result<()> {
             value: format!("{v}"),
             allowed: "allowed: 0 < factor <= 100".into(),
         });
+    }
+    Ok(())
+}
+
+/// A configured myocardium and tension inside the ranges the solver is known to handle.
+fn check_myocardium(file: &Path, law: &Usyk, active: &[ActiveParams; 4]) -> Result<()> {
+    let out = |key: &str, value: f64, allowed: &str| {
+        Err(HeartError::OutOfRange {
+            file: file_of(file),
+            key: key.into(),
+            value: format!("{value}"),
+            allowed: allowed.into(),
+        })
+    };
+    if !(law.mu.is_finite() && (1.0..=1e5).contains(&law.mu)) {
+        return out("myocardium.mu", law.mu, "allowed: 1 <= mu <= 1e5 Pa");
+    }
+    if !(law.alpha.is_finite() && (0.1..=200.0).contains(&law.alpha)) {
+        return out(
+            "myocardium.alpha",
+            law.alpha,
+            "allowed: 0.1 <= alpha <= 200",
+        );
+    }
+    for (c, a) in Chamber::ALL.iter().zip(active) {
+        if !(a.s_peak.is_finite() && (0.0..=1e7).contains(&a.s_peak)) {
+            return out(
+                &format!("active.S_peak_{}", c.name()),
+                a.s_peak,
+                "allowed: 0 <= S_peak <= 1e7 Pa",
+            );
+        }
     }
     Ok(())
 }
@@ -365,14 +405,15 @@ impl HeartBody {
             density: DENSITY,
             active: None,
         };
-        for c in Chamber::ALL {
+        check_myocardium(file, &cfg.myocardium, &cfg.active)?;
+        for (c, act) in Chamber::ALL.into_iter().zip(cfg.active) {
             let t = region_tag(&mesh, file, c.name())?;
             materials.insert(
                 t,
                 Material {
-                    law: Law::Usyk(myocardium()),
+                    law: Law::Usyk(cfg.myocardium),
                     density: DENSITY,
-                    active: Some(c.active()),
+                    active: Some(act),
                 },
             );
         }

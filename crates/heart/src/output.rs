@@ -16,11 +16,12 @@
 //! RV, LA, RA myocardium (without the lesion tets) and the scar (the lesion tets). The VTU / PVD
 //! series writes the body in the current configuration with these fields.
 //!
-//! The stress is that of the P1 formulation the four-chamber body uses (the element's own J in
-//! the volumetric term); it is evaluated without the tangent, and tested equal to
-//! `Hyperelastic::stress`. Under the averaged-nodal-pressure formulation (`Formulation::
-//! AveragedNodalPressure`, not used by the four-chamber scenes) the solver's volumetric stress
-//! would be the nodal average instead, and S_ff here would differ from it by that term.
+//! The stress is that of the P1 formulation (the element's own J in the volumetric term); it is
+//! evaluated without the tangent, and tested equal to `Hyperelastic::stress`. Under the
+//! averaged-nodal-pressure formulation (`Formulation::AveragedNodalPressure`, `[heart.solid]
+//! formulation = "ANP"`) the solver's volumetric stress is the nodal average instead, and S_ff
+//! here differs from it by that (isotropic) term; E_ff and the isochoric and active parts are
+//! the solver's.
 
 use crate::solid::HeartSolid;
 use crate::{HeartError, Result};

@@ -141,6 +141,71 @@ fn scar_on_lesion_tets() {
     }
 }
 
+/// A calibrated myocardium (the scenes' `[heart.myocardium]`, `[heart.active]`) reaches the four
+/// myocardial regions, each with its own S_peak; the rest of eq:Sa, the scar (mu x2, alpha x5 of
+/// tab:PassiveMech) and the passive regions keep the paper's values.
+#[test]
+fn configured_myocardium_and_tension() {
+    let (path, mesh, lm) = coarse();
+    let law = mechanics::laws::Usyk::myocardium().with_tension_only([true, false, false]);
+    let law = mechanics::laws::Usyk {
+        mu: 160.0,
+        alpha: 14.0,
+        ..law
+    };
+    let mut active = BodyConfig::default().active;
+    for (a, s) in active.iter_mut().zip([1.1e5, 2.2e5, 9e4, 6e4]) {
+        a.s_peak = s;
+    }
+    let mut lesions = vec![false; mesh.n_tets()];
+    let lv = heart::body::region_tag(&mesh, &path, "LV").unwrap();
+    let e0 = mesh.regions.iter().position(|r| *r == lv).unwrap();
+    lesions[e0] = true;
+    let cfg = BodyConfig {
+        myocardium: law,
+        active,
+        lesions: Some(lesions),
+        ..Default::default()
+    };
+    let body = HeartBody::from_mesh(&path, mesh, lm, &cfg).unwrap();
+    let m = &body.problem.materials;
+    let tag = |n: &str| heart::body::region_tag(&body.mesh, &path, n).unwrap();
+    for (r, s_peak, paper) in [
+        ("LV", 1.1e5, mechanics::active::ActiveParams::lv()),
+        ("RV", 2.2e5, mechanics::active::ActiveParams::rv()),
+        ("LA", 9e4, mechanics::active::ActiveParams::la()),
+        ("RA", 6e4, mechanics::active::ActiveParams::ra()),
+    ] {
+        let mat = &m[&tag(r)];
+        let Law::Usyk(u) = mat.law else {
+            panic!("{r}: not Usyk")
+        };
+        assert_eq!((u.mu, u.alpha, kappa(&mat.law)), (160.0, 14.0, 1e6), "{r}");
+        assert_eq!(u.tension_only, [true, false, false], "{r}");
+        let a = mat.active.unwrap();
+        assert_eq!(a.s_peak, s_peak, "{r}");
+        assert_eq!(
+            mechanics::active::ActiveParams { s_peak, ..paper },
+            a,
+            "{r}: the rest of tab:ActiveTension"
+        );
+    }
+    let scar = &m[&body.scar_region.unwrap()];
+    let Law::Usyk(u) = scar.law else {
+        panic!("scar: not Usyk")
+    };
+    assert_eq!(
+        (u.mu, u.alpha),
+        (2.0 * 325.56, 5.0 * 22.0),
+        "scar of tab:PassiveMech"
+    );
+    assert_eq!(u.tension_only, [false; 3]);
+    let Law::NeoHooke(n) = m[&tag("valve_mitral")].law else {
+        panic!("valve: not Neo-Hooke")
+    };
+    assert_eq!(n.mu, 1e6);
+}
+
 #[test]
 fn bad_input_names_file_and_key() {
     let (path, mesh, lm) = coarse();
@@ -193,6 +258,34 @@ fn bad_input_names_file_and_key() {
             "scar_alpha_factor",
             BodyConfig {
                 scar_alpha_factor: f64::NAN,
+                ..Default::default()
+            },
+        ),
+    ] {
+        let e = HeartBody::from_mesh(&path, mesh.clone(), lm.clone(), &cfg).unwrap_err();
+        let s = e.to_string();
+        assert!(
+            s.contains(&file) && s.contains(key) && s.contains("allowed"),
+            "{s}"
+        );
+    }
+    // a configured myocardium or tension outside its range
+    let mut soft = mechanics::laws::Usyk::myocardium();
+    soft.mu = 0.0;
+    let mut weak = BodyConfig::default().active;
+    weak[1].s_peak = -1.0;
+    for (key, cfg) in [
+        (
+            "myocardium.mu",
+            BodyConfig {
+                myocardium: soft,
+                ..Default::default()
+            },
+        ),
+        (
+            "active.S_peak_RV",
+            BodyConfig {
+                active: weak,
                 ..Default::default()
             },
         ),
