@@ -15,14 +15,16 @@
 //! 3. iterate: restore both states (except before the first try), set the inputs, step both units,
 //!    read the outputs, form r; stop when max |r| < tol; otherwise update p by a Newton step
 //!    J dp = -r with J = dV_a/dp - dV_b/dp. Each unit's block dV/dp comes from its directional
-//!    derivatives (exact, fresh every try) where it provides them, otherwise from finite differences
+//!    derivatives where it provides them (in the exact Newton fresh at every try, unit a's at
+//!    most once per step by default, [`JacobianReuse`]), otherwise from finite differences
 //!    with rollback (one extra step per column), reused across steps and corrected between
 //!    iterations by Broyden's rank-one secant update and refreshed when convergence slows. In the
 //!    exact Newton two optional refinements make the next try of unit a (the 3D heart, the
 //!    costly one) miss only by what neither can know: [`Curvature::Secant`] adds a's curvature
 //!    measured at the last tries to the correction, and [`CouplingOptions::inner_b`] solves
 //!    unit b (the 0D circulation) exactly, by its own Newton iteration with rollback, against
-//!    a's model (tries count a's steps; docs/performance-cosim.md, "Tries of the exact Newton");
+//!    a's model (tries count a's steps; docs/performance-cosim.md, "Tries of the exact Newton"
+//!    and "dV/dp once per step");
 //! 4. if a try fails (no convergence within `max_iter`, a NaN, a singular Jacobian, a unit that
 //!    discards the step), roll back, halve the step and retry both halves; after `max_halvings`
 //!    halvings stop with a [`Diagnosis`] (pair, residual history, time, step).
