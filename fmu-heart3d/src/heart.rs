@@ -358,6 +358,7 @@ impl Heart {
             ("solver_residuals", c.residuals as f64),
             ("solver_factorizations", c.factorizations as f64),
             ("solver_gmres_products", c.gmres_products as f64),
+            ("solver_block_solves", c.block_solves as f64),
             ("solver_halvings", c.halvings as f64),
             ("solver_assembly_s", c.assembly_s),
             ("solver_factorization_s", c.factor_s),

@@ -189,6 +189,27 @@ impl Pattern {
         }
     }
 
+    /// Y = A X for k columns stored one after the other (column-major n x k): the values are read
+    /// once for all columns; each column gets the arithmetic of [`Pattern::mul_vec`].
+    pub fn mul_block(&self, vals: &[f64], x: &[f64], y: &mut [f64], k: usize) {
+        if k == 1 {
+            return self.mul_vec(vals, x, y);
+        }
+        let n = self.n_dofs;
+        assert!(x.len() == n * k && y.len() == n * k);
+        let cp = self.symbolic.col_ptr();
+        let ri = self.symbolic.row_idx();
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for j in 0..n {
+            for kk in cp[j]..cp[j + 1] {
+                let (a, i) = (vals[kk], ri[kk]);
+                for c in 0..k {
+                    y[c * n + i] += a * x[c * n + j];
+                }
+            }
+        }
+    }
+
     /// Global dof of local row r of tet t.
     pub fn dof(&self, t: &[u32; 4], r: usize) -> usize {
         self.dof_of(t, r)
@@ -227,6 +248,24 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// mul_block gives each column exactly mul_vec's result.
+    #[test]
+    fn mul_block_is_mul_vec_per_column() {
+        let p = Pattern::new(5, &[[0u32, 1, 2, 3], [1, 2, 3, 4]], 3);
+        let n = p.n_dofs;
+        let vals: Vec<f64> = (0..p.nnz())
+            .map(|i| ((i * 7 % 13) as f64 - 6.0) / 3.0)
+            .collect();
+        let x: Vec<f64> = (0..3 * n).map(|i| ((i * 5 % 11) as f64).sin()).collect();
+        let mut y = vec![0.0; 3 * n];
+        p.mul_block(&vals, &x, &mut y, 3);
+        for c in 0..3 {
+            let mut yc = vec![0.0; n];
+            p.mul_vec(&vals, &x[c * n..(c + 1) * n], &mut yc);
+            assert_eq!(&y[c * n..(c + 1) * n], &yc[..]);
         }
     }
 

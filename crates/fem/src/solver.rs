@@ -96,9 +96,13 @@ impl SparseLu {
     }
     /// Overwrite `rhs` with A^{-1} rhs.
     pub fn solve_in_place(&self, rhs: &mut [f64]) -> Result<(), SolverError> {
+        self.solve_block_in_place(rhs, 1)
+    }
+    /// Overwrite the k right-hand sides in `rhs` (column-major n x k) with A^{-1} rhs.
+    pub fn solve_block_in_place(&self, rhs: &mut [f64], k: usize) -> Result<(), SolverError> {
         let f = self.numeric.as_ref().ok_or(SolverError::NotFactored)?;
-        let n = rhs.len();
-        f.solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, 1));
+        let n = rhs.len() / k.max(1);
+        f.solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, k));
         if rhs.iter().any(|v| !v.is_finite()) {
             return Err(SolverError::Numeric(
                 "non-finite solution (singular matrix)".into(),
@@ -179,18 +183,25 @@ impl Ldlt {
         Ok(())
     }
     pub fn solve_in_place(&self, rhs: &mut [f64]) -> Result<(), SolverError> {
+        self.solve_block_in_place(rhs, 1)
+    }
+    /// Overwrite the k right-hand sides in `rhs` (column-major n x k) with A^{-1} rhs: one pass
+    /// over the factor for all k (a solve reads the whole factor, so k at once cost far less
+    /// than k single solves).
+    pub fn solve_block_in_place(&self, rhs: &mut [f64], k: usize) -> Result<(), SolverError> {
         use faer::dyn_stack::{MemBuffer, MemStack};
         if !self.factored {
             return Err(SolverError::NotFactored);
         }
         let par = faer::get_global_parallelism();
-        let n = rhs.len();
-        let mut buf = MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(1, par))
+        let k = k.max(1);
+        let n = rhs.len() / k;
+        let mut buf = MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(k, par))
             .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
         faer::sparse::linalg::cholesky::LdltRef::new(&self.symbolic, &self.values)
             .solve_in_place_with_conj(
                 faer::Conj::No,
-                MatMut::from_column_major_slice_mut(rhs, n, 1),
+                MatMut::from_column_major_slice_mut(rhs, n, k),
                 par,
                 MemStack::new(&mut buf),
             );

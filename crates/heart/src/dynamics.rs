@@ -33,7 +33,10 @@
 //! "Warm starts in Newmark steps").
 //!
 //! dV_k/dp_l = grad V_k . du/dp_l, du/dp_l = -(1 - af) K_G^{-1} dR/dp_l at the converged u, from
-//! the tangent assembled there (exact, by the same preconditioned GMRES; no factorization).
+//! the tangent assembled there (exact, by the same preconditioned GMRES; no factorization). The N
+//! columns run through GMRES together (`mechanics::krylov::gmres_block`): each iteration applies
+//! the factor to all columns still running in one triangular solve with several right-hand
+//! sides, which reads the factor once.
 //! Further tries of the same step (other end pressures) start from u_last + du/dp (p - p_last);
 //! a new step from the quadratic extrapolation of the last start displacements.
 
@@ -88,6 +91,15 @@ pub struct StepOptions {
     pub max_halvings: usize,
     /// GMRES products allowed with a stale factorization before factoring anew
     pub lag_max: usize,
+    /// dV/dp: each column du/dp_l is solved to |K_G x - b_l| <= dvdp_rtol |b_l|. Why 1e-8 is
+    /// enough: the master's Newton on p with a Jacobian off by ~1e-8 relative converges as the
+    /// exact one; and a further try starting from u + du/dp dp has the predictor's second-order
+    /// error ~ |f| dp^2 / p plus the linear error dvdp_rtol |f| dp, the first larger unless dp
+    /// < 1e-7 p, and a try converges at its start (|G| <= rtol |f|) only for dp below ~1e-5 p,
+    /// where the linear error is ~1e-13 |f|. Measured on the coarse four-chamber body: the
+    /// N x N equal to 1e-11's to 9 digits and the same Newton iterations
+    /// (docs/performance-fourchamber.md, "Block dV/dp")
+    pub dvdp_rtol: f64,
 }
 
 impl Default for StepOptions {
@@ -101,6 +113,7 @@ impl Default for StepOptions {
             max_iter: 25,
             max_halvings: 8,
             lag_max: 10,
+            dvdp_rtol: 1e-8,
         }
     }
 }
@@ -116,13 +129,26 @@ pub struct Counters {
     /// expected to converge (their tangent is made only if dV/dp is asked for)
     pub residuals: usize,
     pub factorizations: usize,
+    /// GMRES products, one per right-hand side and iteration
     pub gmres_products: usize,
+    /// preconditioner applications: each serves all right-hand sides still running (the N
+    /// dV/dp columns go together), so this is at most `gmres_products`
+    pub block_solves: usize,
     /// Newton steps halved (inverted element or wild divergence)
     pub halvings: usize,
     pub assembly_s: f64,
     pub factor_s: f64,
     pub krylov_s: f64,
     pub dvdp_s: f64,
+}
+
+/// The factorization a Stepper holds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Held {
+    /// LDL^T of the symmetric part
+    Ldlt,
+    /// general LU
+    Lu,
 }
 
 struct Start {
@@ -171,8 +197,8 @@ pub struct Stepper {
     transpose_slot: Vec<usize>,
     ldlt: Ldlt,
     lu: Option<SparseLu>,
-    /// which factorization is held: None, Some(false) LDL^T of the symmetric part, Some(true) LU
-    held: Option<bool>,
+    /// which factorization is held
+    held: Option<Held>,
     cavities: Vec<Cavity>,
     /// |f| per Pa of each cavity in the reference configuration
     unit_load: Vec<f64>,
@@ -559,49 +585,62 @@ impl Stepper {
             .map(|(v, &t)| 0.5 * (v + kv[t]))
             .collect();
         if self.ldlt.factor(&sym).is_ok() {
-            self.held = Some(false);
+            self.held = Some(Held::Ldlt);
         } else {
             if self.lu.is_none() {
                 self.lu = Some(SparseLu::new(prob.pattern())?);
             }
             self.lu.as_mut().unwrap().factor(kv)?;
-            self.held = Some(true);
+            self.held = Some(Held::Lu);
         }
         self.counters.factorizations += 1;
         self.counters.factor_s += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
-    fn precondition(&self, v: &mut [f64]) -> std::result::Result<(), Error> {
+    /// Replace the k columns of the block v (column-major) by M^{-1} v.
+    fn precondition(&self, v: &mut [f64], k: usize) -> std::result::Result<(), Error> {
         match self.held {
-            Some(false) => self.ldlt.solve_in_place(v)?,
-            Some(true) => self.lu.as_ref().unwrap().solve_in_place(v)?,
+            Some(Held::Ldlt) => self.ldlt.solve_block_in_place(v, k)?,
+            Some(Held::Lu) => self.lu.as_ref().unwrap().solve_block_in_place(v, k)?,
             None => return Err(Error::Config("no factorization held".into())),
         }
         Ok(())
     }
 
+    /// GMRES on the columns `bs` together (`mechanics::krylov::gmres_block`), each to its own
+    /// tolerance, at most `max` products each: the solutions of those that converged.
     fn gmres(
         &mut self,
         prob: &MechanicsProblem,
         kv: &[f64],
-        b: &[f64],
-        tol: f64,
+        bs: &[&[f64]],
+        tols: &[f64],
         max: usize,
-    ) -> std::result::Result<Option<Vec<f64>>, Error> {
+    ) -> std::result::Result<Vec<Option<Vec<f64>>>, Error> {
         let t0 = Instant::now();
         let pat = prob.pattern();
-        let (x, o) = mechanics::krylov::gmres(
-            b,
-            tol,
+        let mut blocks = 0;
+        let out = mechanics::krylov::gmres_block(
+            bs,
+            tols,
             max,
             max.min(50),
-            |x, y| pat.mul_vec(kv, x, y),
-            |v| self.precondition(v),
+            |x, y, k| pat.mul_block(kv, x, y, k),
+            |v, k| {
+                blocks += 1;
+                self.precondition(v, k)
+            },
         )?;
-        self.counters.gmres_products += o.iterations;
+        self.counters.block_solves += blocks;
         self.counters.krylov_s += t0.elapsed().as_secs_f64();
-        Ok(o.converged.then_some(x))
+        Ok(out
+            .into_iter()
+            .map(|(x, o)| {
+                self.counters.gmres_products += o.iterations;
+                o.converged.then_some(x)
+            })
+            .collect())
     }
 
     /// Solve K_G x = b to |K_G x - b| <= tol: GMRES with the held factorization, else a fresh
@@ -613,49 +652,91 @@ impl Stepper {
         b: &[f64],
         tol: f64,
     ) -> std::result::Result<Vec<f64>, Error> {
-        if self.blk == 3 {
-            return self.linear_solve_sys(prob, kv, b, tol);
-        }
-        let be = self.expand(b);
-        let x = self.linear_solve_sys(prob, kv, &be, tol)?;
-        Ok(self.compress(&x))
+        Ok(self
+            .linear_solve_multi(prob, kv, &[b.to_vec()], &[tol])?
+            .pop()
+            .unwrap())
     }
 
-    /// [`Self::linear_solve`] in the system layout.
+    /// [`Self::linear_solve`] for several right-hand sides (displacement layout), all columns
+    /// together.
+    fn linear_solve_multi(
+        &mut self,
+        prob: &MechanicsProblem,
+        kv: &[f64],
+        bs: &[Vec<f64>],
+        tols: &[f64],
+    ) -> std::result::Result<Vec<Vec<f64>>, Error> {
+        if self.blk == 3 {
+            return self.linear_solve_sys(prob, kv, bs, tols);
+        }
+        let be: Vec<Vec<f64>> = bs.iter().map(|b| self.expand(b)).collect();
+        let x = self.linear_solve_sys(prob, kv, &be, tols)?;
+        Ok(x.iter().map(|x| self.compress(x)).collect())
+    }
+
+    /// [`Self::linear_solve_multi`] in the system layout: each column as a single solve would
+    /// go (GMRES with the held factorization up to `lag_max` products, else a fresh
+    /// factorization and GMRES again, else the LU), the columns of each stage together, the
+    /// first column alone in the first stage.
     fn linear_solve_sys(
         &mut self,
         prob: &MechanicsProblem,
         kv: &[f64],
-        b: &[f64],
-        tol: f64,
-    ) -> std::result::Result<Vec<f64>, Error> {
-        if self.held.is_some()
-            && let Some(x) = self.gmres(prob, kv, b, tol, self.opts.lag_max)?
-        {
-            return Ok(x);
+        bs: &[Vec<f64>],
+        tols: &[f64],
+    ) -> std::result::Result<Vec<Vec<f64>>, Error> {
+        let mut xs: Vec<Option<Vec<f64>>> = vec![None; bs.len()];
+        let open = |xs: &[Option<Vec<f64>>]| -> Vec<usize> {
+            (0..xs.len()).filter(|&i| xs[i].is_none()).collect()
+        };
+        if self.held.is_some() {
+            // the first column alone decides whether the held factorization still serves (as
+            // in a single solve); only then do the others try it, together: trying all of them
+            // on a factorization that fails would waste lag_max products per column
+            let first = self.gmres(prob, kv, &[&bs[0]], &tols[..1], self.opts.lag_max)?;
+            xs[0] = first.into_iter().next().unwrap();
+            if xs[0].is_some() && bs.len() > 1 {
+                let refs: Vec<&[f64]> = bs[1..].iter().map(|b| b.as_slice()).collect();
+                let out = self.gmres(prob, kv, &refs, &tols[1..], self.opts.lag_max)?;
+                for (x, o) in xs[1..].iter_mut().zip(out) {
+                    *x = o;
+                }
+            }
+        }
+        let rest = open(&xs);
+        if rest.is_empty() {
+            return Ok(xs.into_iter().map(Option::unwrap).collect());
         }
         self.factor(prob, kv)?;
-        if self.held == Some(true) {
-            let mut x = b.to_vec();
-            self.precondition(&mut x)?;
-            return Ok(x);
+        if self.held != Some(Held::Lu) {
+            let refs: Vec<&[f64]> = rest.iter().map(|&i| bs[i].as_slice()).collect();
+            let t: Vec<f64> = rest.iter().map(|&i| tols[i]).collect();
+            let out = self.gmres(prob, kv, &refs, &t, 200)?;
+            for (&i, o) in rest.iter().zip(out) {
+                xs[i] = o;
+            }
         }
-        match self.gmres(prob, kv, b, tol, 200)? {
-            Some(x) => Ok(x),
-            None => {
+        let rest = open(&xs);
+        if !rest.is_empty() {
+            if self.held != Some(Held::Lu) {
                 if self.lu.is_none() {
                     self.lu = Some(SparseLu::new(prob.pattern())?);
                 }
                 let t0 = Instant::now();
                 self.lu.as_mut().unwrap().factor(kv)?;
-                self.held = Some(true);
+                self.held = Some(Held::Lu);
                 self.counters.factorizations += 1;
                 self.counters.factor_s += t0.elapsed().as_secs_f64();
-                let mut x = b.to_vec();
-                self.precondition(&mut x)?;
-                Ok(x)
+            }
+            let mut block: Vec<f64> = rest.iter().flat_map(|&i| bs[i].iter().copied()).collect();
+            self.precondition(&mut block, rest.len())?;
+            let n = bs[0].len();
+            for (q, &i) in rest.iter().enumerate() {
+                xs[i] = Some(block[q * n..(q + 1) * n].to_vec());
             }
         }
+        Ok(xs.into_iter().map(Option::unwrap).collect())
     }
 
     fn tolerance(&self, p: &[f64]) -> f64 {
@@ -885,17 +966,21 @@ impl Stepper {
                 g
             })
             .collect();
-        let mut dudp = Vec::with_capacity(n);
+        let mut dudp = Vec::new();
         let mut out = vec![vec![0.0; n]; n];
+        // the N columns go through GMRES together: one triangular solve per iteration for all
         let res = (|| {
-            for l in 0..n {
-                let b: Vec<f64> = self
-                    .pressure_load(prob, l, &end.u)
-                    .iter()
-                    .map(|x| -s * x)
-                    .collect();
-                let tol = 1e-11 * norm(&b);
-                let x = self.linear_solve(prob, last.kv.as_ref().unwrap(), &b, tol)?;
+            let bs: Vec<Vec<f64>> = (0..n)
+                .map(|l| {
+                    self.pressure_load(prob, l, &end.u)
+                        .iter()
+                        .map(|x| -s * x)
+                        .collect()
+                })
+                .collect();
+            let tols: Vec<f64> = bs.iter().map(|b| self.opts.dvdp_rtol * norm(b)).collect();
+            let xs = self.linear_solve_multi(prob, last.kv.as_ref().unwrap(), &bs, &tols)?;
+            for (l, x) in xs.into_iter().enumerate() {
                 for k in 0..n {
                     out[k][l] = dot(&grads[k], &x);
                 }

@@ -264,3 +264,48 @@ fn dvdp_after_a_lazy_retry_matches_a_first_try() {
     eprintln!("lazy retry: dV/dp max difference {err:e} of {scale:e}; {retry:?}");
     assert!(err < 1e-7 * scale, "{err:e} of {scale:e}");
 }
+
+/// The N dV/dp columns, solved together by block GMRES to the default `dvdp_rtol` (1e-8), equal
+/// those of a solve to 1e-13 to 1e-7 of the largest entry (what the master's Newton and the
+/// u + du/dp dp predictor need, `StepOptions::dvdp_rtol`), with fewer preconditioner
+/// applications than products (the columns share them).
+#[test]
+fn block_dvdp_at_the_default_tolerance_matches_a_tight_solve() {
+    let dy = Dynamics {
+        alpha2: 0.005,
+        ..Default::default()
+    };
+    let mut prob = common::problem_with(common::block_with_holes(), dy);
+    let state = prob.save_state();
+    let h = 1e-3;
+    let p0 = [1000.0, 1500.0, 2000.0, 2500.0];
+    let mut c = vec![];
+    for rtol in [StepOptions::default().dvdp_rtol, 1e-13] {
+        let opts = StepOptions {
+            alpha2: 0.005,
+            rtol: 1e-12,
+            atol: 1e-16,
+            dvdp_rtol: rtol,
+            ..Default::default()
+        };
+        let mut st = Stepper::new(&mut prob, &surfaces(), opts).unwrap();
+        let end = st.step(&prob, &state, h, &loads(p0)).unwrap().state;
+        let before = st.counters;
+        c.push(st.dvolume_dpressure(&prob, &end).unwrap());
+        let n = st.counters;
+        eprintln!(
+            "dvdp_rtol {rtol:e}: {} products, {} block solves",
+            n.gmres_products - before.gmres_products,
+            n.block_solves - before.block_solves
+        );
+        assert!(n.block_solves - before.block_solves < n.gmres_products - before.gmres_products);
+    }
+    let scale = c[1].iter().flatten().fold(0.0f64, |a, b| a.max(b.abs()));
+    let err = c[0]
+        .iter()
+        .flatten()
+        .zip(c[1].iter().flatten())
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    eprintln!("dV/dp at the default tolerance: max difference {err:e} of {scale:e}");
+    assert!(err < 1e-7 * scale, "{err:e} of {scale:e}");
+}

@@ -821,6 +821,7 @@ fn add_counters(acc: &Counters, now: &Counters, before: &Counters) -> Counters {
         residuals: acc.residuals + now.residuals - before.residuals,
         factorizations: acc.factorizations + now.factorizations - before.factorizations,
         gmres_products: acc.gmres_products + now.gmres_products - before.gmres_products,
+        block_solves: acc.block_solves + now.block_solves - before.block_solves,
         halvings: acc.halvings + now.halvings - before.halvings,
         assembly_s: acc.assembly_s + now.assembly_s - before.assembly_s,
         factor_s: acc.factor_s + now.factor_s - before.factor_s,
