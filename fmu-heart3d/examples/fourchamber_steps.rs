@@ -12,23 +12,11 @@
 //! variants for A/B runs: `DVDP_RTOL=x`,
 //! `LAG=n` (`StepOptions::lag_max`), `SEQ=1` (faer's sequential kernels).
 
+use fem::clock::process_cpu_s;
 use heart3d::scene::HeartScene;
 use mechanics::{Activation, Loads};
 use std::path::Path;
 use std::time::Instant;
-
-/// CPU time (user + system) of this process (s), from /proc/self/stat (clock ticks of 10 ms).
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<&str> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let t = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
-    (t(11) + t(12)) / 100.0
-}
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -46,7 +34,7 @@ fn main() {
     spec.unloading = false;
     spec.output = None;
     spec.vtu_interval = 0.0;
-    let (w0, c0) = (Instant::now(), cpu_s());
+    let (w0, c0) = (Instant::now(), process_cpu_s());
     let mut fc = heart3d::fourchamber::FourChamber::new(spec).unwrap();
     let env = |k: &str| std::env::var(k).ok();
     if let Some(v) = env("DVDP_RTOL") {
@@ -90,7 +78,7 @@ fn main() {
     eprintln!(
         "set-up + inflation: {:.1} s wall, {:.1} s CPU; {} dofs, pattern nnz {}",
         w0.elapsed().as_secs_f64(),
-        cpu_s() - c0,
+        process_cpu_s() - c0,
         fc.solid.problem.n_dofs(),
         fc.solid.problem.pattern().nnz()
     );
@@ -104,18 +92,18 @@ fn main() {
         let t = (k + 1) as f64 * h;
         let p: Vec<f64> = (0..4).map(|i| p0[i] + rate[i] * t).collect();
         let p1: Vec<f64> = (0..4).map(|i| p[i] + off[i]).collect();
-        let (w, c) = (Instant::now(), cpu_s());
+        let (w, c) = (Instant::now(), process_cpu_s());
         let (s1, _) = fc.step(&state, h, &p1).unwrap();
         try_w += w.elapsed().as_secs_f64();
-        try_c += cpu_s() - c;
-        let (w, c) = (Instant::now(), cpu_s());
+        try_c += process_cpu_s() - c;
+        let (w, c) = (Instant::now(), process_cpu_s());
         dvdp = fc.dvdp(&s1).unwrap();
         dv_w += w.elapsed().as_secs_f64();
-        dv_c += cpu_s() - c;
-        let (w, c) = (Instant::now(), cpu_s());
+        dv_c += process_cpu_s() - c;
+        let (w, c) = (Instant::now(), process_cpu_s());
         let (s2, v2) = fc.step(&state, h, &p).unwrap();
         try_w += w.elapsed().as_secs_f64();
-        try_c += cpu_s() - c;
+        try_c += process_cpu_s() - c;
         state = s2;
         v = v2;
     }

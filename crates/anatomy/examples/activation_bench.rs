@@ -9,24 +9,8 @@ use anatomy::Heart;
 use anatomy::case_activation::{ActivationCase, ActivationOptions, WholeHeartActivation};
 use anatomy::ldrb::LdrbAngles;
 use anatomy::lesions::LesionParams;
+use fem::clock::process_cpu_s;
 use std::time::Instant;
-
-/// user + system CPU seconds of this process (Linux /proc/self/stat, clock ticks of 1/100 s)
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<&str> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let t = |i: usize| {
-        f.get(i)
-            .and_then(|x| x.parse::<f64>().ok())
-            .unwrap_or(f64::NAN)
-    };
-    (t(11) + t(12)) / 100.0
-}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();
@@ -43,25 +27,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!(
             "{name:<44} wall {:6.2} s  cpu {:6.2} s",
             t.elapsed().as_secs_f64(),
-            cpu_s() - c
+            process_cpu_s() - c
         )
     };
     // the stages of the set-up, one by one (the same calls as WholeHeartActivation::new)
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     let (ep, _) = h.ep_heart(levels)?;
     stage("refine", t, c);
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     ep.atrial_fields()?;
     stage("atrial fields", t, c);
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     ep.ventricular_fields(&LdrbAngles::PAPER)?;
     stage("ventricular fields", t, c);
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     ep.lesions(&LesionParams::default())?;
     stage("lesions", t, c);
     drop(ep);
     // the benchmark: set-up and the ten cases
-    let (t0, c0) = (Instant::now(), cpu_s());
+    let (t0, c0) = (Instant::now(), process_cpu_s());
     let w = WholeHeartActivation::new(
         &h,
         ActivationOptions {
@@ -71,7 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         },
     )?;
     stage("set-up (WholeHeartActivation::new)", t0, c0);
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     let cases = ActivationCase::study_cases();
     let res = w.run_all(&cases)?;
     stage("ten cases (run_all)", t, c);

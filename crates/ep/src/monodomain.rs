@@ -174,21 +174,8 @@ pub struct Timings {
     pub steps: usize,
 }
 
-/// CPU time of this process (user + system, all threads) in seconds, from /proc/self/stat
-/// (Linux, 10 ms ticks); 0 elsewhere. Used only for the performance report: on a shared
-/// machine the wall-clock time of a step says little.
-pub fn process_cpu_s() -> f64 {
-    let Ok(s) = std::fs::read_to_string("/proc/self/stat") else {
-        return 0.0;
-    };
-    // Fields after the parenthesised command name: state is field 3; utime 14, stime 15.
-    let Some(rest) = s.rsplit_once(')').map(|r| r.1) else {
-        return 0.0;
-    };
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let tick = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
-    (tick(11) + tick(12)) / 100.0
-}
+/// CPU time of this process (user + system, all threads) in seconds (`fem::clock`).
+pub use fem::clock::process_cpu_s;
 
 /// A saved solver state (`Monodomain::save_state` / `restore_state`).
 #[derive(Clone, Debug)]

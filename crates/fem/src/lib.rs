@@ -45,6 +45,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
 pub mod assemble;
+pub mod clock;
 pub mod generate;
 pub mod gmsh;
 pub mod mesh;

@@ -10,21 +10,9 @@
 //! with the 4 x 4 dV/dp of each step; `MECHANICS=1`: `MechanicsProblem::newmark_step` (Newmark
 //! 0.3 / 0.6; `LAG=N` sets its `lagged_krylov_max`).
 
+use fem::clock::process_cpu_s;
 use heart::{BodyConfig, HeartBody, HeartSolid};
 use std::time::Instant;
-
-/// CPU time (user + system) of this process (s), from /proc/self/stat (clock ticks of 10 ms).
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<&str> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let t = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
-    (t(11) + t(12)) / 100.0
-}
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -118,7 +106,7 @@ fn main() {
     state.loads = loads;
     for k in 0..steps {
         let w = Instant::now();
-        let cpu0 = cpu_s();
+        let cpu0 = process_cpu_s();
         let c0 = st.counters;
         let mut l = state.loads.clone();
         l.activation = mechanics::Activation::Time(state.t + dt);
@@ -156,7 +144,7 @@ fn main() {
                     c.factor_s + c.krylov_s - c0.factor_s - c0.krylov_s,
                     dvdp_s,
                     w.elapsed().as_secs_f64(),
-                    cpu_s() - cpu0
+                    process_cpu_s() - cpu0
                 );
             }
             Err(e) => {

@@ -4,27 +4,12 @@
 //! the endocardium, a smooth displacement (a few % strain). Times `MechanicsProblem::residual`
 //! and `tangent_raw` (wall and CPU per call; RAYON_NUM_THREADS picks the threads) and prints
 //! checksums of R and K so that kernels can be compared for identical results.
+use fem::clock::process_cpu_s;
 use mechanics::active::{ActiveForm, ActiveParams};
 use mechanics::laws::{Law, Usyk};
 use mechanics::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
-
-/// CPU time (user + sys, s) of this process so far (Linux /proc/self/stat, USER_HZ = 100).
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<f64> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() < 13 {
-        return 0.0;
-    }
-    (f[11] + f[12]) / 100.0
-}
 
 fn main() {
     let a: Vec<usize> = std::env::args()
@@ -91,19 +76,19 @@ fn main() {
     let mut cpu = [0.0; 2];
     let (mut rs, mut ks) = (0.0, 0.0);
     for _ in 0..reps {
-        let (t, c) = (Instant::now(), cpu_s());
+        let (t, c) = (Instant::now(), process_cpu_s());
         let r = p.residual(&u, &loads).unwrap();
         best[0] = best[0].min(t.elapsed().as_secs_f64());
-        cpu[0] += cpu_s() - c;
+        cpu[0] += process_cpu_s() - c;
         rs = r
             .iter()
             .enumerate()
             .map(|(i, x)| x * (1.0 + (i % 7) as f64))
             .sum();
-        let (t, c) = (Instant::now(), cpu_s());
+        let (t, c) = (Instant::now(), process_cpu_s());
         let (_, k) = p.tangent_raw(&u, &loads).unwrap();
         best[1] = best[1].min(t.elapsed().as_secs_f64());
-        cpu[1] += cpu_s() - c;
+        cpu[1] += process_cpu_s() - c;
         ks = k
             .iter()
             .enumerate()

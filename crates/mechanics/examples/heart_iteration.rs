@@ -4,27 +4,12 @@
 //! clamped and the myocardial parts of the four endocardial surfaces carry 1 kPa (LV), 0.5 kPa (RV), 0.3 kPa (atria) in
 //! one load step. Prints the Newton totals and the per-iteration assembly and factor + solve
 //! times (RAYON_NUM_THREADS / faer's global parallelism pick the threads).
+use fem::clock::process_cpu_s;
 use mechanics::active::ActiveForm;
 use mechanics::laws::{Law, Usyk};
 use mechanics::*;
 use std::collections::BTreeMap;
 use std::time::Instant;
-
-/// CPU time (user + sys, s) of this process so far (Linux /proc/self/stat, USER_HZ = 100).
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let f: Vec<f64> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() < 13 {
-        return 0.0;
-    }
-    (f[11] + f[12]) / 100.0
-}
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -114,7 +99,7 @@ fn main() {
     let t = Instant::now();
     let mut p = MechanicsProblem::new(mesh, cfg).expect("problem");
     let setup_s = t.elapsed().as_secs_f64();
-    let (t, c) = (Instant::now(), cpu_s());
+    let (t, c) = (Instant::now(), process_cpu_s());
     let rep = p
         .solve_static(
             &Loads {
@@ -125,7 +110,7 @@ fn main() {
         )
         .expect("solve");
     let solve_s = t.elapsed().as_secs_f64();
-    let solve_cpu = cpu_s() - c;
+    let solve_cpu = process_cpu_s() - c;
     let its = rep.iterations.max(1) as f64;
     println!(
         "{n_tets} tets, {n_nodes} nodes, {} dofs, nnz {}: read {read_s:.2} s, setup {setup_s:.2} s",
@@ -160,11 +145,11 @@ fn main() {
     let mut ldlt = fem::solver::Ldlt::new(p.pattern()).unwrap();
     let (mut wa, mut wf, mut ca, mut cf) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX);
     for _ in 0..3 {
-        let (t, c) = (Instant::now(), cpu_s());
+        let (t, c) = (Instant::now(), process_cpu_s());
         let (r, mut kv) = p.tangent_raw(&u, &loads).unwrap();
         wa = wa.min(t.elapsed().as_secs_f64());
-        ca = ca.min(cpu_s() - c);
-        let (t, c) = (Instant::now(), cpu_s());
+        ca = ca.min(process_cpu_s() - c);
+        let (t, c) = (Instant::now(), process_cpu_s());
         let kt: Vec<f64> = p
             .pattern()
             .to_matrix(&kv)
@@ -181,7 +166,7 @@ fn main() {
         let mut x = r.clone();
         ldlt.solve_in_place(&mut x).unwrap();
         wf = wf.min(t.elapsed().as_secs_f64());
-        cf = cf.min(cpu_s() - c);
+        cf = cf.min(process_cpu_s() - c);
     }
     println!(
         "parts (min of 3): assembly {wa:.3} s wall / {ca:.2} s CPU, symmetrize + LDL^T + solve \

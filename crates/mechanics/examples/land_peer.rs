@@ -18,25 +18,11 @@
 //! 2: pressure); `probes P` then P lines `name x y z` (the benchmark points, which are nodes).
 //! Prints one JSON object: iterations, load steps, factorizations, GMRES products, per-step
 //! residual histories, solve wall time (s) and the benchmark quantities (mm).
+use fem::clock::process_cpu_s;
 use mechanics::bench::land::{self, Element};
 use mechanics::p2::VolumetricQuadrature;
 use mechanics::{Formulation, NewtonOptions};
 use std::io::Write;
-
-/// CPU time (user + sys, s) of this process so far, from /proc/self/stat (Linux; 0 elsewhere).
-fn cpu_s() -> f64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    // fields after the command name (which is in parentheses): state is field 3, utime 14, stime 15
-    let rest = s.rsplit(')').next().unwrap_or("");
-    let f: Vec<f64> = rest
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() < 13 {
-        return 0.0;
-    }
-    (f[11] + f[12]) / 100.0 // clock ticks (USER_HZ = 100 on Linux)
-}
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -121,7 +107,7 @@ fn main() {
             return;
         }
     }
-    let (t0, c0) = (std::time::Instant::now(), cpu_s());
+    let (t0, c0) = (std::time::Instant::now(), process_cpu_s());
     let o = if problem == 1 {
         land::problem1_element(
             level,
@@ -145,7 +131,7 @@ fn main() {
         )
     };
     let wall = t0.elapsed().as_secs_f64();
-    let cpu = cpu_s() - c0;
+    let cpu = process_cpu_s() - c0;
     let o = match o {
         Ok(o) => o,
         Err(e) => {

@@ -188,14 +188,4 @@ pub fn fibre_strain_stress(lv: &SolidLv, st: &State) -> (Vec<f64>, Vec<f64>) {
     (eff, sff)
 }
 
-/// Peak resident memory of this process so far (MB; Linux `VmHWM`, NaN elsewhere).
-pub fn peak_rss_mb() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
-        })
-        .map_or(f64::NAN, |kb| kb / 1024.0)
-}
+pub use fem::clock::peak_rss_mb;
