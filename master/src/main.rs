@@ -17,8 +17,9 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Run a scene and write its results folder. Without SCENE: the default scene (the 3D left
-    /// ventricle coupled to the circulation, models/scenes/lv-ellipsoid.toml); FMUs that the scene
-    /// names but that are not built yet are packaged first.
+    /// ventricle with physiological filling coupled to the circulation,
+    /// models/scenes/lv-ellipsoid-anp.toml); FMUs that the scene names but that are not built yet
+    /// are packaged first.
     Run {
         scene: Option<PathBuf>,
         /// Results folder (default: the scene's `output`, else results/<scene name>).
@@ -108,10 +109,12 @@ enum Cmd {
     },
 }
 
-/// The default scene of `cosim run` (the README's main job).
+/// The default scene of `cosim run` (the README's main job): the LV with the limit-cycle
+/// calibration of issue 15 (docs/performance-lv3d.md, "Which scene is the default"); the
+/// paper-parameter P1 scene is models/scenes/lv-ellipsoid.toml.
 const DEFAULT_SCENE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../models/scenes/lv-ellipsoid.toml"
+    "/../models/scenes/lv-ellipsoid-anp.toml"
 );
 
 /// Package the workspace's FMUs when a scene names an FMU file that does not exist yet.
