@@ -192,7 +192,6 @@ pub struct LoadedScene {
 }
 
 pub const JACOBIAN_VALUES: &str = "\"auto\", \"directional\", \"finite-difference\"";
-pub const PREDICTOR_VALUES: &str = "\"constant\", \"linear\", \"quadratic\"";
 
 impl LoadedScene {
     pub fn load(path: &Path) -> Result<Self, String> {
@@ -373,53 +372,39 @@ impl LoadedScene {
                     format!("must be in 0..=30, got {}", c.max_halvings),
                 ));
             }
-            if let Some(p) = &c.predictor
-                && !matches!(p.as_str(), "constant" | "linear" | "quadratic")
-            {
-                return Err(self.err(
-                    "coupling.predictor",
-                    format!("{p:?}; allowed: {PREDICTOR_VALUES}"),
-                ));
-            }
-            if let Some(p) = &c.inputs
-                && !matches!(p.as_str(), "ramp" | "held")
-            {
-                return Err(self.err(
-                    "coupling.inputs",
-                    format!("{p:?}; allowed: \"ramp\", \"held\""),
-                ));
-            }
-            if let Some(p) = &c.jacobian_update
-                && !matches!(p.as_str(), "exact" | "broyden" | "iqn-ils")
-            {
-                return Err(self.err(
-                    "coupling.jacobian_update",
-                    format!("{p:?}; allowed: \"exact\", \"broyden\", \"iqn-ils\""),
-                ));
-            }
-            if let Some(p) = &c.curvature
-                && !matches!(p.as_str(), "secant" | "none")
-            {
-                return Err(self.err(
-                    "coupling.curvature",
-                    format!("{p:?}; allowed: \"secant\", \"none\""),
-                ));
-            }
-            if let Some(p) = &c.circulation_solve
-                && !matches!(p.as_str(), "exact" | "linearized")
-            {
-                return Err(self.err(
-                    "coupling.circulation_solve",
-                    format!("{p:?}; allowed: \"exact\", \"linearized\""),
-                ));
-            }
-            if let Some(p) = &c.heart_jacobian
-                && !matches!(p.as_str(), "per-step" | "every-try" | "across-steps")
-            {
-                return Err(self.err(
-                    "coupling.heart_jacobian",
-                    format!("{p:?}; allowed: \"per-step\", \"every-try\", \"across-steps\""),
-                ));
+            for (key, value, allowed) in [
+                (
+                    "predictor",
+                    &c.predictor,
+                    &["constant", "linear", "quadratic"][..],
+                ),
+                ("inputs", &c.inputs, &["ramp", "held"]),
+                (
+                    "jacobian_update",
+                    &c.jacobian_update,
+                    &["exact", "broyden", "iqn-ils"],
+                ),
+                ("curvature", &c.curvature, &["secant", "none"]),
+                (
+                    "circulation_solve",
+                    &c.circulation_solve,
+                    &["exact", "linearized"],
+                ),
+                (
+                    "heart_jacobian",
+                    &c.heart_jacobian,
+                    &["per-step", "every-try", "across-steps"],
+                ),
+            ] {
+                if let Some(p) = value
+                    && !allowed.contains(&p.as_str())
+                {
+                    let list: Vec<String> = allowed.iter().map(|a| format!("{a:?}")).collect();
+                    return Err(self.err(
+                        &format!("coupling.{key}"),
+                        format!("{p:?}; allowed: {}", list.join(", ")),
+                    ));
+                }
             }
             if c.pairs.is_empty() {
                 return Err(self.err(
