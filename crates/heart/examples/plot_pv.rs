@@ -6,34 +6,14 @@
 
 use plotters::prelude::*;
 
-fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (a, b) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-        (a.min(x), b.max(x))
-    });
-    let d = (b - a).max(1e-3) * 0.05;
-    (a - d, b + d)
-}
+#[path = "support/timeseries.rs"]
+mod timeseries;
+use timeseries::{Timeseries, span};
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
-    let text = std::fs::read_to_string(&a[1]).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| {
-            l.split(',')
-                .map(|x| x.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .filter(|r: &Vec<f64>| r.len() == head.len())
-        .collect();
-    let col = |n: &str| -> Vec<f64> {
-        let i = head
-            .iter()
-            .position(|h| *h == n)
-            .unwrap_or_else(|| panic!("no {n}"));
-        rows.iter().map(|r| r[i]).collect()
-    };
+    let ts = Timeseries::read(&a[1]);
+    let col = |n: &str| ts.col(n);
     let t = col("time");
     let root = BitMapBackend::new(&a[2], (1500, 900)).into_drawing_area();
     root.fill(&WHITE).unwrap();

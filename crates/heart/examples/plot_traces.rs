@@ -8,39 +8,17 @@
 
 use plotters::prelude::*;
 
-fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (a, b) = v
-        .filter(|x| x.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x), b.max(x))
-        });
-    let d = (b - a).max(1e-3) * 0.05;
-    (a - d, b + d)
-}
+#[path = "support/timeseries.rs"]
+mod timeseries;
+use timeseries::{Timeseries, span};
 
 /// One panel: title, unit, (label, values, colour) per curve.
 type Panel<'a> = (&'a str, &'a str, Vec<(&'a str, Vec<f64>, RGBColor)>);
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
-    let text = std::fs::read_to_string(&a[1]).unwrap();
-    let mut lines = text.lines();
-    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| {
-            l.split(',')
-                .map(|x| x.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .filter(|r: &Vec<f64>| r.len() == head.len())
-        .collect();
-    let col = |n: &str| -> Vec<f64> {
-        let i = head
-            .iter()
-            .position(|h| *h == n)
-            .unwrap_or_else(|| panic!("no column {n}"));
-        rows.iter().map(|r| r[i]).collect()
-    };
+    let ts = Timeseries::read(&a[1]);
+    let col = |n: &str| ts.col(n);
     let t = col("time");
     let (t0, t1) = (t[0], t[t.len() - 1].max(t[0] + 1e-3));
     let root = BitMapBackend::new(&a[2], (1500, 1200)).into_drawing_area();
