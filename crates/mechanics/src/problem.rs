@@ -12,7 +12,10 @@
 //!   (Bonet & Burton 1998): W_vol = sum_a V_a U(v_a / V_a) with V_a, v_a the reference and current
 //!   volumes of the node's patch (a quarter of each adjacent tet of the same material). One
 //!   volumetric constraint per node instead of per tet removes the locking; the tangent is exact
-//!   (and wider: nodes that share a patch couple).
+//!   (and wider: nodes that share a patch couple). A node has one pressure unknown, so one patch:
+//!   at a node where materials (laws) meet, the patch is that of the material with the largest
+//!   volume there, and each other tet keeps its quarter of the volumetric energy on its own J,
+//!   (V_e / 4) U_e(J_e) per such corner (P1 at that corner), so that no patch mixes two laws.
 //!
 //! Time integration: Newmark (eq:UpdateDisplacement..eq:UpdateAcceleration, beta 0.3, gamma 0.6)
 //! with Rayleigh damping D = alpha1 M + alpha2 K (alpha1 = 500 1/s, alpha2 = 0.005 s), K the
@@ -275,11 +278,14 @@ pub struct Report {
 }
 
 /// Nodal data of the averaged nodal pressure formulation: reference nodal volume V_a (a quarter of
-/// each adjacent tet) and the nodal volumetric law (the law of the adjacent material, kappa averaged
-/// by volume over the adjacent materials at region interfaces).
+/// each adjacent tet of the node's material) and the nodal volumetric law (that material's), the
+/// weight of each tet corner in its node's patch (1 in, 0 out) and per tet the fraction of its
+/// volumetric energy kept on its own J (the corners left out / 4; 0 inside one material).
 struct Anp {
     node_vref: Vec<f64>,
     node_law: Vec<Volumetric>,
+    corner: Vec<[f64; 4]>,
+    elem_frac: Vec<f64>,
 }
 
 /// Newmark terms of a dynamic step.
@@ -438,15 +444,59 @@ impl MechanicsProblem {
         vols: &[f64],
     ) -> Result<Anp, Error> {
         let n = mesh.n_nodes();
+        // one patch per node and law: materials with equal laws (e.g. the chambers' myocardium)
+        // share a patch, different laws (myocardium and valve, apical and basal pericardium) not
+        let mut laws: Vec<Law> = Vec::new();
+        let group: Vec<usize> = materials
+            .iter()
+            .map(|m| match laws.iter().position(|l| *l == m.law) {
+                Some(g) => g,
+                None => {
+                    laws.push(m.law);
+                    laws.len() - 1
+                }
+            })
+            .collect();
+        // the node's material: the law with the largest adjacent volume (first one on a tie)
+        let mut vol_by_group: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        for (e, t) in mesh.tets.iter().enumerate() {
+            let g = group[mat[e]];
+            for &a in t {
+                let list = &mut vol_by_group[a as usize];
+                match list.iter_mut().find(|(h, _)| *h == g) {
+                    Some(x) => x.1 += vols[e],
+                    None => list.push((g, vols[e])),
+                }
+            }
+        }
+        let node_group: Vec<usize> = vol_by_group
+            .iter()
+            .map(|list| {
+                let mut best: Option<(usize, f64)> = None;
+                for &(g, v) in list {
+                    if best.is_none_or(|b| v > b.1) {
+                        best = Some((g, v));
+                    }
+                }
+                best.map_or(usize::MAX, |b| b.0)
+            })
+            .collect();
         let mut node_vref = vec![0.0; n];
         let mut kap = vec![0.0; n];
         let mut law: Vec<Option<Volumetric>> = vec![None; n];
+        let mut corner = vec![[1.0; 4]; mesh.n_tets()];
+        let mut elem_frac = vec![0.0; mesh.n_tets()];
         for (e, t) in mesh.tets.iter().enumerate() {
             let vl = materials[mat[e]].law.volumetric().ok_or_else(|| {
                 Error::Config("averaged nodal pressure needs a volumetric term in every law".into())
             })?;
-            for &a in t {
+            for (k, &a) in t.iter().enumerate() {
                 let a = a as usize;
+                if node_group[a] != group[mat[e]] {
+                    corner[e][k] = 0.0;
+                    elem_frac[e] += 0.25;
+                    continue;
+                }
                 node_vref[a] += vols[e] / 4.0;
                 kap[a] += vols[e] / 4.0 * vl.kappa();
                 law[a].get_or_insert(vl);
@@ -466,7 +516,32 @@ impl MechanicsProblem {
         Ok(Anp {
             node_vref,
             node_law,
+            corner,
+            elem_frac,
         })
+    }
+
+    /// Per-material patches of the ANP formulation: (tets with corners outside their node's
+    /// patch, such corners, nodes where two or more laws meet); (0, 0, 0) without ANP.
+    pub fn anp_split_corners(&self) -> (usize, usize, usize) {
+        let Some(anp) = &self.anp else {
+            return (0, 0, 0);
+        };
+        let tets = anp.elem_frac.iter().filter(|&&f| f > 0.0).count();
+        let corners = anp
+            .corner
+            .iter()
+            .map(|c| c.iter().filter(|&&w| w == 0.0).count())
+            .sum();
+        let mut mixed = vec![false; self.mesh.n_nodes()];
+        for (e, t) in self.mesh.tets.iter().enumerate() {
+            for (k, &a) in t.iter().enumerate() {
+                if anp.corner[e][k] == 0.0 {
+                    mixed[a as usize] = true;
+                }
+            }
+        }
+        (tets, corners, mixed.iter().filter(|&&m| m).count())
     }
 
     fn expand(&self, x: &[f64]) -> Vec<f64> {
@@ -681,6 +756,19 @@ impl MechanicsProblem {
         };
         let h: Option<[Vector3<f64>; 4]> = finv_t.map(|fi| gv.map(|x| fi * x));
         let ve = j * v;
+        // ANP corners outside their node's patch (where laws meet): energy frac V_e U_e(J_e) on
+        // the element's own J, i.e. a pressure frac U_e'(J) with the stiffness frac U_e'' J
+        let (pbar, kvol) = match &self.anp {
+            Some(anp) if anp.elem_frac[e] > 0.0 => {
+                let fr = anp.elem_frac[e];
+                let vl = m.law.volumetric().ok_or_else(|| {
+                    Error::Config("averaged nodal pressure needs a volumetric term".into())
+                })?;
+                let (_, d1, d2) = vl.eval(j);
+                (pbar + fr * d1, fr * d2 * j)
+            }
+            _ => (pbar, 0.0),
+        };
         if let Some(h) = &h {
             for b in 0..4 {
                 for i in 0..3 {
@@ -733,13 +821,25 @@ impl MechanicsProblem {
                         }
                     }
                 }
+                if kvol != 0.0 {
+                    let c1 = kvol * ve;
+                    for b in 0..4 {
+                        for cc in 0..4 {
+                            for i in 0..3 {
+                                for k in 0..3 {
+                                    ke[(3 * b + i, 3 * cc + k)] += c1 * h[b][i] * h[cc][k];
+                                }
+                            }
+                        }
+                    }
+                }
             }
         }
         Ok((fe, ke, h.map(|h| (ve, h))))
     }
 
     /// Nodal ANP quantities: per node (U'(J_a), U''(J_a) / V_a) with J_a = v_a / V_a, and per tet the
-    /// averaged pressure pbar_e = mean of U' over its vertices.
+    /// averaged pressure pbar_e = sum of U' over its vertices in their patch, / 4.
     fn anp_nodal(&self, u: &[f64]) -> Result<(Vec<f64>, Vec<(f64, f64)>), Error> {
         let anp = self.anp.as_ref().unwrap();
         let mut vcur = vec![0.0; self.mesh.n_nodes()];
@@ -748,8 +848,8 @@ impl MechanicsProblem {
             if !(j > 0.0) || !j.is_finite() {
                 return Err(Error::Inverted { element: e, j });
             }
-            for &a in &self.mesh.tets[e] {
-                vcur[a as usize] += j * self.vols[e] / 4.0;
+            for (k, &a) in self.mesh.tets[e].iter().enumerate() {
+                vcur[a as usize] += j * self.vols[e] / 4.0 * anp.corner[e][k];
             }
         }
         let dd: Vec<(f64, f64)> = (0..vcur.len())
@@ -766,7 +866,14 @@ impl MechanicsProblem {
             .mesh
             .tets
             .iter()
-            .map(|t| t.iter().map(|&a| dd[a as usize].0).sum::<f64>() / 4.0)
+            .zip(&anp.corner)
+            .map(|(t, w)| {
+                t.iter()
+                    .zip(w)
+                    .map(|(&a, &w)| dd[a as usize].0 * w)
+                    .sum::<f64>()
+                    / 4.0
+            })
             .collect();
         Ok((pbar, dd))
     }
@@ -828,8 +935,9 @@ impl MechanicsProblem {
                     // ANP: W rows (d v_a / d x = sum_e v_e h_b / 4), scaled by s_a, and their transpose
                     if let Some((ve, h)) = hv {
                         let t = &self.mesh.tets[e];
+                        let w = &self.anp.as_ref().unwrap().corner[e];
                         for a in 0..4 {
-                            let sa = sig[t[a] as usize] * ve / 4.0;
+                            let sa = sig[t[a] as usize] * ve / 4.0 * w[a];
                             for b in 0..4 {
                                 for kk in 0..3 {
                                     let w = sa * h[b][kk];

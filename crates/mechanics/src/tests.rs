@@ -3,7 +3,7 @@
 
 use crate::active::{ActiveForm, ActiveParams};
 use crate::bench::land;
-use crate::laws::{Law, NeoHooke, Usyk};
+use crate::laws::{Hyperelastic, Law, NeoHooke, Usyk};
 use crate::problem::*;
 use fem::generate::{HexSplit, box_mesh, land_ellipsoid, uniform_fibres};
 use std::collections::BTreeMap;
@@ -750,4 +750,223 @@ fn lagged_factorization_keeps_the_newton_iterates() {
     assert_eq!(a.report.iterations, b.report.iterations);
     assert!(b.report.factorizations < a.report.factorizations);
     assert!((a.rows[0].value_mm - b.rows[0].value_mm).abs() < 1e-9);
+}
+
+/// The small box with its tets of centroid x < 1.4 mm in region 1 (law `l1`) and the others in
+/// region 2 (law `l2`); region 1 active.
+fn two_material_box(formulation: Formulation, l1: Law, l2: Law) -> MechanicsProblem {
+    let mut mesh = box_mesh([3, 2, 2], [3e-3, 2e-3, 2e-3], HexSplit::Five);
+    let s = 0.5f64.sqrt();
+    uniform_fibres(&mut mesh, [s, s, 0.0], [-s, s, 0.0], [0.0, 0.0, 1.0]);
+    for e in 0..mesh.n_tets() {
+        let xc: f64 = mesh.tets[e]
+            .iter()
+            .map(|&a| mesh.nodes[a as usize][0])
+            .sum::<f64>()
+            / 4.0;
+        mesh.regions[e] = if xc < 1.4e-3 { 1 } else { 2 };
+    }
+    let bcs = Bcs {
+        dirichlet: vec![(1, [true; 3])],
+        pressure_surfaces: vec![vec![5, 2]],
+        springs: None,
+    };
+    let mut c = cfg(l1, formulation, bcs);
+    c.materials.insert(
+        2,
+        Material {
+            law: l2,
+            density: 1082.0,
+            active: None,
+        },
+    );
+    MechanicsProblem::new(mesh, c).unwrap()
+}
+
+/// Softer in volume (kappa 5e4, as the basal pericardium) and stiffer (kappa 1e6, myocardium).
+fn soft_and_stiff() -> (Law, Law) {
+    (
+        Law::NeoHooke(NeoHooke::new(2e3, 5e4)),
+        Law::Usyk(Usyk::myocardium()),
+    )
+}
+
+/// ANP with two regions of one law is the one-region problem, bit for bit (the per-material
+/// patches change nothing inside one material).
+#[test]
+fn anp_patches_of_one_law_are_unchanged_bitwise() {
+    for law in [
+        Law::Usyk(Usyk::myocardium()),
+        Law::NeoHooke(NeoHooke::new(2e3, 5e4)),
+    ] {
+        let one = small_box(Formulation::AveragedNodalPressure, law);
+        let mut two = two_material_box(Formulation::AveragedNodalPressure, law, law);
+        assert_eq!(two.anp_split_corners(), (0, 0, 0));
+        // region 2 passive in `two`: compare passive states
+        two.set_activation_times(vec![f64::INFINITY; two.mesh.n_tets()])
+            .unwrap();
+        let n = one.n_dofs();
+        let u: Vec<f64> = (0..n).map(|i| 2e-4 * ((i as f64) * 1.7).sin()).collect();
+        let loads = Loads {
+            pressures: vec![2e3],
+            activation: Activation::None,
+        };
+        let (r1, k1) = one.tangent_raw(&u, &loads).unwrap();
+        let (r2, k2) = two.tangent_raw(&u, &loads).unwrap();
+        assert!(r1 == r2 && k1 == k2, "{law:?}: not bitwise equal");
+    }
+}
+
+/// Under a homogeneous deformation every tet of a two-law box has the same J, so with patches per
+/// law each tet's volumetric stress is its own law's U_e'(J): the ANP forces must equal those of
+/// P1 (the element's own J) to round-off. A patch mixing the two laws (kappa 5e4 and 1e6 averaged
+/// at the interface nodes) fails this by the kappa jump.
+#[test]
+fn anp_patches_do_not_mix_laws() {
+    let (l1, l2) = soft_and_stiff();
+    let anp = two_material_box(Formulation::AveragedNodalPressure, l1, l2);
+    let p1 = two_material_box(Formulation::P1, l1, l2);
+    let (tets, corners, nodes) = anp.anp_split_corners();
+    eprintln!("split tets {tets}, corners {corners}, interface nodes {nodes}");
+    assert!(tets > 0 && corners > 0 && nodes > 0);
+    let f = nalgebra::Matrix3::new(1.02, 0.01, 0.0, 0.0, 0.99, 0.005, 0.003, 0.0, 1.03);
+    let mut u = vec![0.0; anp.n_dofs()];
+    for (a, x) in anp.mesh.nodes.iter().enumerate() {
+        let x = nalgebra::Vector3::from(*x);
+        let y = f * x - x;
+        u[3 * a..3 * a + 3].copy_from_slice(y.as_slice());
+    }
+    let loads = Loads {
+        pressures: vec![0.0],
+        activation: Activation::None,
+    };
+    let (ra, _) = anp.tangent_raw(&u, &loads).unwrap();
+    let (rp, _) = p1.tangent_raw(&u, &loads).unwrap();
+    let rmax = rp.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut err: f64 = 0.0;
+    for a in 0..anp.mesh.n_nodes() {
+        for i in 0..3 {
+            err = err.max((ra[4 * a + i] - rp[3 * a + i]).abs());
+        }
+    }
+    eprintln!("homogeneous F: max |r_ANP - r_P1| {err:e} of {rmax:e}");
+    assert!(rmax > 0.0 && err < 1e-9 * rmax, "{err:e} vs {rmax:e}");
+}
+
+/// The residual of ANP with per-law patches is the gradient of its energy, written here
+/// independently: W = sum_e V_e W_dev(C_e) + sum_a V_a U_a(v_a / V_a) over each node's patch (the
+/// adjacent tets of the law with the largest volume at the node) + sum of (V_e / 4) U_e(J_e) over
+/// the corners left out; central differences of W against the residual (passive, no pressure),
+/// and the assembled tangent against central differences of the residual (active, pressure).
+#[test]
+fn anp_two_law_residual_is_the_energy_gradient_and_tangent_exact() {
+    let (l1, l2) = soft_and_stiff();
+    let mut p = two_material_box(Formulation::AveragedNodalPressure, l1, l2);
+    let mesh = p.mesh.clone();
+    let law_of = |e: usize| if mesh.regions[e] == 1 { l1 } else { l2 };
+    let frame = {
+        let fr = mesh.fibres.as_ref().unwrap();
+        crate::tensor::M3::from_columns(&[fr.f0[0].into(), fr.s0[0].into(), fr.n0[0].into()])
+    };
+    let nn = mesh.n_nodes();
+    let pos = |u: &[f64], a: usize| {
+        nalgebra::Vector3::from(mesh.nodes[a])
+            + nalgebra::Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2])
+    };
+    let zero = vec![0.0; 3 * nn];
+    let vol = |u: &[f64], e: usize| {
+        let x = mesh.tets[e].map(|a| pos(u, a as usize));
+        (x[1] - x[0]).cross(&(x[2] - x[0])).dot(&(x[3] - x[0])) / 6.0
+    };
+    // node's law: region with the larger adjacent volume (1 on a tie)
+    let mut by_region = vec![[0.0f64; 2]; nn];
+    for e in 0..mesh.n_tets() {
+        for &a in &mesh.tets[e] {
+            by_region[a as usize][(mesh.regions[e] - 1) as usize] += vol(&zero, e);
+        }
+    }
+    let node_region: Vec<i32> = by_region
+        .iter()
+        .map(|v| if v[1] > v[0] { 2 } else { 1 })
+        .collect();
+    let energy = |u: &[f64]| -> f64 {
+        let mut w = 0.0;
+        let mut vref = vec![0.0; nn];
+        let mut vcur = vec![0.0; nn];
+        for e in 0..mesh.n_tets() {
+            let (v0, v) = (vol(&zero, e), vol(u, e));
+            let x0 = mesh.tets[e].map(|a| nalgebra::Vector3::from(mesh.nodes[a as usize]));
+            let x = mesh.tets[e].map(|a| pos(u, a as usize));
+            let dx0 =
+                crate::tensor::M3::from_columns(&[x0[1] - x0[0], x0[2] - x0[0], x0[3] - x0[0]]);
+            let dx = crate::tensor::M3::from_columns(&[x[1] - x[0], x[2] - x[0], x[3] - x[0]]);
+            let f = dx * dx0.try_inverse().unwrap();
+            let law = law_of(e);
+            w += v0 * law.deviatoric_part().energy(&(f.transpose() * f), &frame);
+            for &a in &mesh.tets[e] {
+                if node_region[a as usize] == mesh.regions[e] {
+                    vref[a as usize] += v0 / 4.0;
+                    vcur[a as usize] += v / 4.0;
+                } else {
+                    w += v0 / 4.0 * law.volumetric().unwrap().eval(v / v0).0;
+                }
+            }
+        }
+        for a in 0..nn {
+            let law = if node_region[a] == 1 { l1 } else { l2 };
+            w += vref[a] * law.volumetric().unwrap().eval(vcur[a] / vref[a]).0;
+        }
+        w
+    };
+    let n = p.n_dofs();
+    let u: Vec<f64> = (0..n).map(|i| 2e-4 * ((i as f64) * 1.7).sin()).collect();
+    let passive = Loads {
+        pressures: vec![0.0],
+        activation: Activation::None,
+    };
+    let (r, _) = p.tangent_raw(&u, &passive).unwrap();
+    let rmax = (0..n).fold(0.0f64, |m, i| m.max(r[4 * (i / 3) + i % 3].abs()));
+    let h = 1e-9;
+    let mut err: f64 = 0.0;
+    for j in 0..n {
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[j] += h;
+        um[j] -= h;
+        let fd = (energy(&up) - energy(&um)) / (2.0 * h);
+        err = err.max((fd - r[4 * (j / 3) + j % 3]).abs());
+    }
+    eprintln!("dW/du: max err {err:e} of {rmax:e}");
+    assert!(err < 1e-5 * rmax, "{err:e} vs {rmax:e}");
+    // the tangent (condensed over the nodal pressures) against central differences of R
+    p.set_activation_times(vec![0.0; p.mesh.n_tets()]).unwrap();
+    let loads = Loads {
+        pressures: vec![2e3],
+        activation: Activation::Time(0.15),
+    };
+    let (_, k) = p.tangent_raw(&u, &loads).unwrap();
+    let ds = p.pattern().to_matrix(&k).to_dense();
+    let dense = nalgebra::DMatrix::<f64>::from_fn(n, n, |i, j| {
+        let (si, sj) = (4 * (i / 3) + i % 3, 4 * (j / 3) + j % 3);
+        let mut v = ds[(si, sj)];
+        for a in 0..nn {
+            let pa = 4 * a + 3;
+            v -= ds[(si, pa)] * ds[(pa, sj)] / ds[(pa, pa)];
+        }
+        v
+    });
+    let kmax = dense.iter().fold(0.0f64, |a, b| a.max(b.abs()));
+    let mut kerr: f64 = 0.0;
+    for j in 0..n {
+        let (mut up, mut um) = (u.clone(), u.clone());
+        up[j] += h;
+        um[j] -= h;
+        let rp = p.tangent_raw(&up, &loads).unwrap().0;
+        let rm = p.tangent_raw(&um, &loads).unwrap().0;
+        for i in 0..n {
+            let fd = (rp[4 * (i / 3) + i % 3] - rm[4 * (i / 3) + i % 3]) / (2.0 * h);
+            kerr = kerr.max((fd - dense[(i, j)]).abs());
+        }
+    }
+    eprintln!("tangent: max err {kerr:e} of {kmax:e}");
+    assert!(kerr < 1e-5 * kmax, "{kerr:e} vs {kmax:e}");
 }
