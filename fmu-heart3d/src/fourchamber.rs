@@ -39,6 +39,10 @@
 //! vtu_start = 0.0                       # s; no frame before it (e.g. only the last beat, for fig:strain)
 //! ```
 //!
+//! Unloading (sec:init) is of the Control's body whatever `lesions` is: every case of a study
+//! shares the Control's unloaded reference, as in the paper, and a lesion case can start from the
+//! Control's saved state (`cosim run --from`). The case's scar then acts from that reference on.
+//!
 //! Per communication step the end pressures (mmHg) of the 3D chambers are held over the step
 //! (the LV scenes' `[coupling] inputs = "held"`), the activation is eq:Sa at (t + h) mod the
 //! cycle with the case's per-tet activation times. Units at this interface: mmHg, mL, s, mm.
@@ -489,19 +493,39 @@ impl FourChamber {
             active: spec.active(),
             ..Default::default()
         };
-        let body = HeartBody::load(&spec.mesh, &cfg).map_err(|e| heart_err("heart.mesh", e))?;
+        // The Control's body (no lesions) is the one unloaded: "we used the same unloaded
+        // configuration for all ten simulation setups" (paper, sec:init). A lesion case thus
+        // shares the Control's reference, so that the Control's saved state (`cosim run --from`,
+        // the study's start_from) is a state of the same reference configuration.
+        let control_cfg = BodyConfig {
+            lesions: None,
+            ..cfg.clone()
+        };
+        let control =
+            HeartBody::load(&spec.mesh, &control_cfg).map_err(|e| heart_err("heart.mesh", e))?;
+        let body = if cfg.lesions.is_some() {
+            HeartBody::from_mesh(
+                &spec.mesh,
+                control.mesh.clone(),
+                control.landmarks.clone(),
+                &cfg,
+            )
+            .map_err(|e| heart_err("heart.mesh", e))?
+        } else {
+            control.clone()
+        };
         let p_d = heart::unload::diastatic_pressures(&body);
         let t1 = Instant::now();
         let unloading = if spec.unloading {
             let mut lines = Vec::new();
             let un = heart::unload::unload_with(
-                &body.mesh.nodes,
-                &body.mesh.tets,
+                &control.mesh.nodes,
+                &control.mesh.tets,
                 &p_d,
                 spec.unloading_tol,
                 30,
                 4,
-                |x| Ok(HeartSolid::with_reference(body.clone(), x)?.problem),
+                |x| Ok(HeartSolid::with_reference(control.clone(), x)?.problem),
                 |h| {
                     lines.push(format!(
                         "four-chamber heart: unloading iterate: error {:.3e} m, w {:.3}, {} Newton iterations",
@@ -516,6 +540,7 @@ impl FourChamber {
             None
         };
         let unloading_s = t1.elapsed().as_secs_f64();
+        drop(control);
         let nodes = unloading
             .as_ref()
             .map(|u| u.nodes.clone())
@@ -761,6 +786,44 @@ mod tests {
                 "paper: Rayleigh alpha1, alpha2"
             );
         }
+    }
+
+    /// Every case is unloaded on the Control's body (paper, sec:init: "the same unloaded
+    /// configuration for all ten simulation setups"): the unloaded reference of PVI+AL+BL equals
+    /// the Control's, while its body carries the scar. A benchmark on the coarse mesh (two
+    /// unloadings to 1 mm, minutes): `cargo test --release -p fmu-heart3d
+    /// lesion_case_shares_the_controls_unloaded_reference -- --ignored`.
+    #[test]
+    #[ignore]
+    fn lesion_case_shares_the_controls_unloaded_reference() {
+        let s = HeartScene::load(&scenes().join("four-chamber-coarse.toml")).unwrap();
+        let mut spec = *s.body.clone().unwrap();
+        spec.unloading_tol = 1e-3;
+        spec.output = None;
+        let control = super::FourChamber::new(spec.clone()).unwrap();
+        spec.lesions = "PVI+AL+BL".into();
+        let case = super::FourChamber::new(spec).unwrap();
+        assert!(control.solid.body.scar_region.is_none());
+        assert!(case.solid.body.scar_region.is_some(), "PVI+AL+BL has scar");
+        let (a, b) = (
+            &control.unloading.as_ref().unwrap().nodes,
+            &case.unloading.as_ref().unwrap().nodes,
+        );
+        let d = a
+            .iter()
+            .zip(b)
+            .flat_map(|(x, y)| (0..3).map(move |k| (x[k] - y[k]).abs()))
+            .fold(0.0, f64::max);
+        let moved = a
+            .iter()
+            .zip(&control.solid.body.mesh.nodes)
+            .flat_map(|(x, y)| (0..3).map(move |k| (x[k] - y[k]).abs()))
+            .fold(0.0, f64::max);
+        eprintln!(
+            "unloaded references: max difference {d:e} m; unloading moved nodes by up to {moved:e} m"
+        );
+        assert!(moved > 1e-4, "the unloading moved the nodes by {moved:e} m");
+        assert!(d < 1e-12, "references differ by {d:e} m");
     }
 
     /// Bad four-chamber input names the file, the key and the allowed range.
