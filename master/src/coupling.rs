@@ -291,6 +291,9 @@ pub struct Diagnosis {
     pub residual_history: Vec<Vec<f64>>,
     /// The last accepted steps before the stop, oldest first (at most [`TRACE_STEPS`]).
     pub recent: Vec<StepTrace>,
+    /// The last messages each unit logged before the stop, one line each, oldest first (the
+    /// master fills them in from its FMU instances: e.g. why a unit discarded the step).
+    pub messages: Box<[String]>,
 }
 
 impl Diagnosis {
@@ -337,6 +340,12 @@ impl Diagnosis {
             );
             for r in &s.tries {
                 let _ = writeln!(f, "    {}", row(r));
+            }
+        }
+        if !self.messages.is_empty() {
+            let _ = writeln!(f, "last messages of the units (oldest first):");
+            for m in self.messages.iter() {
+                let _ = writeln!(f, "  {m}");
             }
         }
         f
@@ -604,6 +613,7 @@ impl Coupler {
                             .map(|s| s.tries.clone())
                             .unwrap_or_default(),
                         recent,
+                        messages: Box::default(),
                     })
                 }
                 None => Ok(reports),
@@ -742,6 +752,7 @@ impl Coupler {
                 worst_pair: worst,
                 residual_history: history.clone(),
                 recent: Vec::new(),
+                messages: Box::default(),
             }
         };
         if let Err(e) = a.save_state() {
@@ -1234,8 +1245,10 @@ impl Coupler {
                 }
                 break;
             }
-            if inner {
-                b.coupled_jacobian(&mut jb)?;
+            // b's derivative failing here (e.g. a replay across a valve event) ends the exact
+            // solve, not the run: the Newton correction stands, as for a discard of b above
+            if inner && b.coupled_jacobian(&mut jb).is_err() {
+                break;
             }
             let mut jm: Vec<f64> = (0..n * n).map(|ij| ja[ij] + dq[ij] - jb[ij]).collect();
             let mut ds: Vec<f64> = rho.iter().map(|x| -x).collect();

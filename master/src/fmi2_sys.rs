@@ -69,12 +69,12 @@ unsafe extern "C" {
     );
 }
 
-/// Called by the C trampoline with the formatted text: forwards it to the `log` facade with
-/// module path "logger" and the instance name as target (what `crate::fmu`'s collector reads).
-/// Never unwinds into C.
+/// Called by the C trampoline with the formatted text: hands it to `crate::fmu`'s collector
+/// with the instance's environment (the master's id of the instance, see `crate::fmu::Instance`),
+/// which keeps the run's log and each instance's last messages. Never unwinds into C.
 #[unsafe(no_mangle)]
 extern "C" fn cosim_fmi2_log(
-    _env: fmi2ComponentEnvironment,
+    env: fmi2ComponentEnvironment,
     instance: fmi2String,
     status: fmi2Status,
     _category: fmi2String,
@@ -91,21 +91,7 @@ extern "C" fn cosim_fmi2_log(
                     .into_owned()
             }
         };
-        let level = match status {
-            fmi2Status_fmi2OK => log::Level::Info,
-            fmi2Status_fmi2Warning => log::Level::Warn,
-            fmi2Status_fmi2Discard | fmi2Status_fmi2Pending => log::Level::Trace,
-            _ => log::Level::Error,
-        };
-        let (instance, message) = (text(instance), text(message));
-        log::logger().log(
-            &log::Record::builder()
-                .args(format_args!("{message}"))
-                .level(level)
-                .module_path(Some("logger"))
-                .target(&instance)
-                .build(),
-        );
+        crate::fmu::collect_fmu_message(env as usize, text(instance), status, text(message));
     });
 }
 

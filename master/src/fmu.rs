@@ -23,6 +23,7 @@
 use crate::coupling::{StepStatus, UnitError};
 use crate::fmi2_sys as b;
 use crate::model_description::{ModelDescription, VarType};
+use std::collections::BTreeMap;
 use std::ffi::{CStr, CString};
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -33,12 +34,86 @@ use std::sync::Mutex;
 #[derive(Debug, Clone)]
 pub struct LogMessage {
     pub level: log::Level,
+    /// The FMI status the FMU logged it with ("OK", "Warning", "Discard", "Error", "Fatal",
+    /// "Pending"; "master" for the master's own warnings).
+    pub status: &'static str,
     pub instance: String,
     pub message: String,
 }
 
+impl std::fmt::Display for LogMessage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "[{}] {}: {}", self.status, self.instance, self.message)
+    }
+}
+
+/// How many of its last messages the master keeps per instance (for a failed step's diagnosis).
+pub const RECENT_MESSAGES: usize = 8;
+
 static MESSAGES: Mutex<Vec<LogMessage>> = Mutex::new(Vec::new());
 static ECHO: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(true);
+/// Ids of live instances (their fmi2ComponentEnvironment), so that the messages of two runs in
+/// one process (studies, tests) stay apart even when their instances have the same name.
+static NEXT_ID: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(1);
+
+/// One instance's message memory: the last [`RECENT_MESSAGES`] messages, and the non-OK ones
+/// logged since the master last checked a call's status (the reason of a failing call).
+#[derive(Default)]
+struct Recent {
+    last: std::collections::VecDeque<LogMessage>,
+    pending: Vec<LogMessage>,
+}
+static RECENT: Mutex<BTreeMap<usize, Recent>> = Mutex::new(BTreeMap::new());
+
+fn push_message(m: LogMessage) {
+    let mut g = MESSAGES.lock().unwrap_or_else(|e| e.into_inner());
+    if g.len() < 100_000 {
+        g.push(m);
+    }
+}
+
+/// An FMU's message (from the logger callback, `crate::fmi2_sys::cosim_fmi2_log`): into the
+/// run's log, the instance's last messages, and on stderr when it is not OK (a warning, an
+/// error, or the reason of a discarded step).
+pub(crate) fn collect_fmu_message(env: usize, instance: String, status: i32, message: String) {
+    let (level, name) = match status {
+        b::fmi2Status_fmi2OK => (log::Level::Info, "OK"),
+        b::fmi2Status_fmi2Warning => (log::Level::Warn, "Warning"),
+        b::fmi2Status_fmi2Discard => (log::Level::Warn, "Discard"),
+        b::fmi2Status_fmi2Pending => (log::Level::Info, "Pending"),
+        b::fmi2Status_fmi2Error => (log::Level::Error, "Error"),
+        _ => (log::Level::Error, "Fatal"),
+    };
+    let m = LogMessage {
+        level,
+        status: name,
+        instance,
+        message,
+    };
+    if status != b::fmi2Status_fmi2OK && ECHO.load(std::sync::atomic::Ordering::Relaxed) {
+        eprintln!("{m}");
+    }
+    {
+        let mut g = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+        let r = g.entry(env).or_default();
+        if r.last.len() == RECENT_MESSAGES {
+            r.last.pop_front();
+        }
+        r.last.push_back(m.clone());
+        if status != b::fmi2Status_fmi2OK && r.pending.len() < 4 * RECENT_MESSAGES {
+            r.pending.push(m.clone());
+        }
+    }
+    push_message(m);
+}
+
+/// The non-OK messages of instance `id` since the last call (cleared).
+fn take_pending(id: usize) -> Vec<LogMessage> {
+    let mut g = RECENT.lock().unwrap_or_else(|e| e.into_inner());
+    g.get_mut(&id)
+        .map(|r| std::mem::take(&mut r.pending))
+        .unwrap_or_default()
+}
 
 struct Collector;
 impl log::Log for Collector {
@@ -46,23 +121,20 @@ impl log::Log for Collector {
         true
     }
     fn log(&self, r: &log::Record) {
-        // fmi2_sys::cosim_fmi2_log marks FMU messages with module path "logger" and the instance
-        // name as target.
-        if r.module_path() != Some("logger") && r.level() > log::Level::Warn {
+        // the master's own warnings and errors (FMU messages come through collect_fmu_message)
+        if r.level() > log::Level::Warn {
             return;
         }
         let m = LogMessage {
             level: r.level(),
+            status: "master",
             instance: r.target().to_string(),
             message: r.args().to_string(),
         };
-        if r.level() <= log::Level::Warn && ECHO.load(std::sync::atomic::Ordering::Relaxed) {
+        if ECHO.load(std::sync::atomic::Ordering::Relaxed) {
             eprintln!("[{}] {}: {}", m.level, m.instance, m.message);
         }
-        let mut g = MESSAGES.lock().unwrap_or_else(|e| e.into_inner());
-        if g.len() < 100_000 {
-            g.push(m);
-        }
+        push_message(m);
     }
     fn flush(&self) {}
 }
@@ -194,12 +266,14 @@ impl Fmu {
                 return Err(format!("{}: does not export {name}", lib.display()));
             }
         }
+        // the environment is the instance's id: its messages come back with it
+        let id = NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let callbacks = Box::new(b::fmi2CallbackFunctions {
             logger: Some(b::cosim_fmi2_logger as b::fmi2CallbackLogger),
             allocateMemory: Some(libc::calloc),
             freeMemory: Some(libc::free),
             stepFinished: None,
-            componentEnvironment: std::ptr::null_mut(),
+            componentEnvironment: id as *mut std::ffi::c_void,
         });
         let c_name =
             CString::new(instance_name).map_err(|_| "instance name contains NUL".to_string())?;
@@ -219,7 +293,8 @@ impl Fmu {
             )
         };
         if comp.is_null() {
-            let msgs: Vec<String> = take_messages().into_iter().map(|m| m.message).collect();
+            RECENT.lock().unwrap_or_else(|e| e.into_inner()).remove(&id);
+            let msgs: Vec<String> = take_pending(id).into_iter().map(|m| m.message).collect();
             return Err(format!(
                 "{}: fmi2Instantiate failed {}",
                 self.source.display(),
@@ -227,6 +302,7 @@ impl Fmu {
             ));
         }
         Ok(Instance {
+            id,
             name: instance_name.to_string(),
             fmu: self.clone(),
             binding,
@@ -245,6 +321,8 @@ fn dummy_md() -> ModelDescription {
 
 /// A live FMU instance (Co-Simulation).
 pub struct Instance {
+    /// The master's id of the instance (its fmi2ComponentEnvironment).
+    id: usize,
     pub name: String,
     pub fmu: Rc<Fmu>,
     binding: b::Fmi2Binding,
@@ -265,19 +343,22 @@ impl Drop for Instance {
             }
             self.binding.fmi2FreeInstance(self.comp);
         }
+        RECENT
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(&self.id);
     }
 }
 
-/// FMI status to Result, with the FMU's collected messages in the error.
-fn check(name: &str, what: &str, st: b::fmi2Status) -> Result<(), UnitError> {
+/// FMI status to Result; a failing status carries the non-OK messages the instance logged
+/// during the call (e.g. why heart3d.fmu discarded a step: the element that inverted, Newton's
+/// residuals).
+fn check(id: usize, name: &str, what: &str, st: b::fmi2Status) -> Result<(), UnitError> {
+    let msgs = take_pending(id);
     match st {
         b::fmi2Status_fmi2OK | b::fmi2Status_fmi2Warning => Ok(()),
         _ => {
-            let msgs: Vec<String> = take_messages()
-                .into_iter()
-                .filter(|m| m.instance == name && m.level <= log::Level::Warn)
-                .map(|m| m.message)
-                .collect();
+            let msgs: Vec<String> = msgs.into_iter().map(|m| m.message).collect();
             let tail = if msgs.is_empty() {
                 String::new()
             } else {
@@ -301,6 +382,16 @@ fn check(name: &str, what: &str, st: b::fmi2Status) -> Result<(), UnitError> {
 }
 
 impl Instance {
+    /// The last messages (at most [`RECENT_MESSAGES`]) this instance logged, oldest first.
+    pub fn recent_messages(&self) -> Vec<LogMessage> {
+        RECENT
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&self.id)
+            .map(|r| r.last.iter().cloned().collect())
+            .unwrap_or_default()
+    }
+
     pub fn md(&self) -> &ModelDescription {
         &self.fmu.md
     }
@@ -338,22 +429,22 @@ impl Instance {
                 stop.unwrap_or(0.0),
             )
         };
-        check(&self.name, "fmi2SetupExperiment", st)
+        check(self.id, &self.name, "fmi2SetupExperiment", st)
     }
 
     pub fn enter_initialization_mode(&mut self) -> Result<(), UnitError> {
         let st = unsafe { self.binding.fmi2EnterInitializationMode(self.comp) };
-        check(&self.name, "fmi2EnterInitializationMode", st)
+        check(self.id, &self.name, "fmi2EnterInitializationMode", st)
     }
 
     pub fn exit_initialization_mode(&mut self) -> Result<(), UnitError> {
         let st = unsafe { self.binding.fmi2ExitInitializationMode(self.comp) };
-        check(&self.name, "fmi2ExitInitializationMode", st)
+        check(self.id, &self.name, "fmi2ExitInitializationMode", st)
     }
 
     pub fn terminate(&mut self) -> Result<(), UnitError> {
         let st = unsafe { self.binding.fmi2Terminate(self.comp) };
-        check(&self.name, "fmi2Terminate", st)
+        check(self.id, &self.name, "fmi2Terminate", st)
     }
 
     pub fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> Result<(), UnitError> {
@@ -362,7 +453,7 @@ impl Instance {
             self.binding
                 .fmi2GetReal(self.comp, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
         };
-        check(&self.name, "fmi2GetReal", st)
+        check(self.id, &self.name, "fmi2GetReal", st)
     }
 
     pub fn set_real(&mut self, vrs: &[u32], v: &[f64]) -> Result<(), UnitError> {
@@ -371,7 +462,7 @@ impl Instance {
             self.binding
                 .fmi2SetReal(self.comp, vrs.as_ptr(), vrs.len(), v.as_ptr())
         };
-        check(&self.name, "fmi2SetReal", st)
+        check(self.id, &self.name, "fmi2SetReal", st)
     }
 
     pub fn get_integer(&mut self, vrs: &[u32], out: &mut [i32]) -> Result<(), UnitError> {
@@ -379,7 +470,7 @@ impl Instance {
             self.binding
                 .fmi2GetInteger(self.comp, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
         };
-        check(&self.name, "fmi2GetInteger", st)
+        check(self.id, &self.name, "fmi2GetInteger", st)
     }
 
     pub fn set_integer(&mut self, vrs: &[u32], v: &[i32]) -> Result<(), UnitError> {
@@ -387,7 +478,7 @@ impl Instance {
             self.binding
                 .fmi2SetInteger(self.comp, vrs.as_ptr(), vrs.len(), v.as_ptr())
         };
-        check(&self.name, "fmi2SetInteger", st)
+        check(self.id, &self.name, "fmi2SetInteger", st)
     }
 
     pub fn get_boolean(&mut self, vrs: &[u32], out: &mut [bool]) -> Result<(), UnitError> {
@@ -396,7 +487,7 @@ impl Instance {
             self.binding
                 .fmi2GetBoolean(self.comp, vrs.as_ptr(), vrs.len(), raw.as_mut_ptr())
         };
-        check(&self.name, "fmi2GetBoolean", st)?;
+        check(self.id, &self.name, "fmi2GetBoolean", st)?;
         for (o, r) in out.iter_mut().zip(raw) {
             *o = r != 0;
         }
@@ -409,20 +500,20 @@ impl Instance {
             self.binding
                 .fmi2SetBoolean(self.comp, vrs.as_ptr(), vrs.len(), raw.as_ptr())
         };
-        check(&self.name, "fmi2SetBoolean", st)
+        check(self.id, &self.name, "fmi2SetBoolean", st)
     }
 
     pub fn set_string(&mut self, vr: u32, v: &str) -> Result<(), UnitError> {
         let c = CString::new(v).map_err(|_| UnitError::Fatal("string contains NUL".into()))?;
         let p = [c.as_ptr()];
         let st = unsafe { self.binding.fmi2SetString(self.comp, &vr, 1, p.as_ptr()) };
-        check(&self.name, "fmi2SetString", st)
+        check(self.id, &self.name, "fmi2SetString", st)
     }
 
     pub fn get_string(&mut self, vr: u32) -> Result<String, UnitError> {
         let mut p: b::fmi2String = std::ptr::null();
         let st = unsafe { self.binding.fmi2GetString(self.comp, &vr, 1, &mut p) };
-        check(&self.name, "fmi2GetString", st)?;
+        check(self.id, &self.name, "fmi2GetString", st)?;
         if p.is_null() {
             return Err(UnitError::Fatal(format!(
                 "{}: fmi2GetString returned a null pointer",
@@ -468,7 +559,7 @@ impl Instance {
                 slopes.as_ptr(),
             )
         };
-        check(&self.name, "fmi2SetRealInputDerivatives", st)
+        check(self.id, &self.name, "fmi2SetRealInputDerivatives", st)
     }
 
     /// One communication step. fmi2Discard with the terminated flag set means the FMU completed
@@ -487,7 +578,7 @@ impl Instance {
                 return Ok(StepStatus::Terminated);
             }
         }
-        check(&self.name, "fmi2DoStep", st)?;
+        check(self.id, &self.name, "fmi2DoStep", st)?;
         Ok(StepStatus::Ok)
     }
 
@@ -507,7 +598,7 @@ impl Instance {
             .as_ref()
             .ok_or_else(|| UnitError::Fatal(format!("{}: no fmi2GetFMUstate", self.name)))?;
         let st = unsafe { f(self.comp, &mut self.state) };
-        check(&self.name, "fmi2GetFMUstate", st)?;
+        check(self.id, &self.name, "fmi2GetFMUstate", st)?;
         if self.state.is_null() {
             return Err(UnitError::Fatal(format!(
                 "{}: fmi2GetFMUstate returned a null state",
@@ -530,7 +621,7 @@ impl Instance {
             .as_ref()
             .ok_or_else(|| UnitError::Fatal(format!("{}: no fmi2SetFMUstate", self.name)))?;
         let st = unsafe { f(self.comp, self.state) };
-        check(&self.name, "fmi2SetFMUstate", st)
+        check(self.id, &self.name, "fmi2SetFMUstate", st)
     }
 
     /// Serialize the saved state (after `save_state`).
@@ -545,11 +636,11 @@ impl Instance {
             )));
         };
         let mut size = 0usize;
-        check(&self.name, "fmi2SerializedFMUstateSize", unsafe {
+        check(self.id, &self.name, "fmi2SerializedFMUstateSize", unsafe {
             fs(self.comp, self.state, &mut size)
         })?;
         let mut buf = vec![0u8; size];
-        check(&self.name, "fmi2SerializeFMUstate", unsafe {
+        check(self.id, &self.name, "fmi2SerializeFMUstate", unsafe {
             fz(self.comp, self.state, buf.as_mut_ptr() as *mut _, size)
         })?;
         Ok(buf)
@@ -569,7 +660,7 @@ impl Instance {
             unsafe { ff(self.comp, &mut self.state) };
             self.state = std::ptr::null_mut();
         }
-        check(&self.name, "fmi2DeSerializeFMUstate", unsafe {
+        check(self.id, &self.name, "fmi2DeSerializeFMUstate", unsafe {
             fd(
                 self.comp,
                 buf.as_ptr() as *const _,
@@ -608,7 +699,7 @@ impl Instance {
                 out.as_mut_ptr(),
             )
         };
-        check(&self.name, "fmi2GetDirectionalDerivative", st)
+        check(self.id, &self.name, "fmi2GetDirectionalDerivative", st)
     }
 }
 

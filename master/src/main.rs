@@ -233,6 +233,12 @@ fn real_main() -> Result<ExitCode, String> {
             }
             if let Some(d) = &r.stopped {
                 eprintln!("stopped: {d} (see {}/diagnosis.txt)", r.out_dir.display());
+                if !d.messages.is_empty() {
+                    eprintln!("last messages of the FMUs (oldest first):");
+                    for m in &d.messages {
+                        eprintln!("  {m}");
+                    }
+                }
                 // 128 + signal, as a shell reports a process ended by it.
                 return Ok(ExitCode::from(r.signal.map_or(2, |s| (128 + s) as u8)));
             }

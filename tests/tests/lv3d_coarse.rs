@@ -299,3 +299,77 @@ fn cheap_variant_reaches_the_limit_cycle_without_oscillation() {
         assert!(d2 < 5.0, "beat {}: {d2} mmHg", b + 1);
     }
 }
+
+/// An injected discarded step: the cheap variant at a 0.3 s communication step with at most 2
+/// halvings (the scenes' 2 ms and 6): the heart's Newton cannot follow the contraction over
+/// 75-300 ms, heart3d.fmu discards the step (fmi2Discard, its reason through the FMI logger), and
+/// the run stops with a diagnosis. The heart's reason (its Newton failure, the step, the
+/// pressure) must reach the stop's reason (which `cosim run` prints), `fmu.log` and diagnosis.txt,
+/// with the last messages of each FMU (one discard per halving); before, the master kept only
+/// "fmi2DoStep returned fmi2Discard" (measured: stop at t = 0.675 s, h = 0.075 s, 2 s wall).
+#[test]
+fn a_discarded_heart_step_is_diagnosed_with_the_hearts_reason() {
+    let mut edits = cheap("lv-discard");
+    edits.push((
+        "jacobian_update = \"exact\"",
+        "jacobian_update = \"exact\"\nmax_halvings = 2".into(),
+    ));
+    let e: Vec<(&str, &str)> = edits.iter().map(|(a, b)| (*a, b.as_str())).collect();
+    let v = variant("models/scenes/lv-ellipsoid-coarse.toml", "lv-discard", &e);
+    let out = out_dir("lv-discard");
+    let r = run_scene(
+        &v,
+        &RunOptions {
+            out: Some(out.clone()),
+            step: Some(0.3),
+            beats: Some(1),
+            ..Default::default()
+        },
+    )
+    .expect("run");
+    let d = r
+        .stopped
+        .as_ref()
+        .expect("the discarded step stops the run");
+    eprintln!("{d}");
+    // the stop's reason carries the heart's own: which step, which pressure, what failed
+    assert!(
+        d.reason.contains("unit heart discarded the step")
+            && d.reason.contains("after 2 step halvings"),
+        "{}",
+        d.reason
+    );
+    let why = |s: &str| {
+        s.contains("3D LV: Newmark step t = ")
+            && (s.contains("Newton did not converge") || s.contains("inverted"))
+    };
+    assert!(
+        why(&d.reason),
+        "the heart's reason is missing: {}",
+        d.reason
+    );
+    // the last messages of each FMU: the heart's discards, one per try of the halvings
+    let discards: Vec<&String> = d
+        .messages
+        .iter()
+        .filter(|m| m.starts_with("[Discard] heart: fmi2DoStep: step ["))
+        .collect();
+    assert!(discards.len() >= 2, "{:?}", d.messages);
+    assert!(discards.iter().all(|m| why(m)), "{discards:?}");
+    let text = std::fs::read_to_string(out.join("diagnosis.txt")).unwrap();
+    assert!(why(text.lines().next().unwrap()), "{text}");
+    assert!(
+        text.contains("last messages of the units") && text.contains("[Discard] heart: "),
+        "{text}"
+    );
+    let log = std::fs::read_to_string(out.join("fmu.log")).unwrap();
+    assert!(
+        log.lines()
+            .any(|l| l.starts_with("[Discard] heart: ") && why(l)),
+        "fmu.log: {log}"
+    );
+    // everything before the failed step is recorded, and finite
+    let ts = table(&out.join("timeseries.csv"));
+    assert!(*ts.col("time").unwrap().last().unwrap() >= 0.6 - 1e-9);
+    assert!(ts.col("p_LV").unwrap().iter().all(|x| x.is_finite()));
+}

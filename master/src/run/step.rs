@@ -413,7 +413,8 @@ impl<'s> Stepper<'s> {
                         }
                     }
                 }
-                Err(d) => {
+                Err(mut d) => {
+                    d.messages = self.unit_messages().into();
                     self.summary.stopped = Some(d);
                     return Ok(false);
                 }
@@ -431,10 +432,12 @@ impl<'s> Stepper<'s> {
                     t_done = ts;
                 }
                 Err(e) => {
+                    let messages = self.unit_messages();
                     self.summary.stopped = Some(Diagnosis {
                         t,
                         h,
                         reason: e.to_string(),
+                        messages: messages.into(),
                         ..Default::default()
                     });
                     return Ok(false);
@@ -477,6 +480,15 @@ impl<'s> Stepper<'s> {
         }
         self.rec.flush()?;
         Ok(!(self.summary.terminated.is_some() || lc_now))
+    }
+
+    /// The last messages of every FMU instance, for a stop's diagnosis.
+    fn unit_messages(&self) -> Vec<String> {
+        self.members
+            .iter()
+            .flat_map(|m| m.inst.recent_messages())
+            .map(|m| m.to_string())
+            .collect()
     }
 
     /// Stop after a whole step on SIGINT/SIGTERM: a diagnosis that says where.

@@ -177,7 +177,7 @@ pub(super) fn finish(
     if !msgs.is_empty() {
         let mut s = String::new();
         for m in msgs {
-            let _ = writeln!(s, "[{}] {}: {}", m.level, m.instance, m.message);
+            let _ = writeln!(s, "{m}");
         }
         write_atomic(&out_dir.join("fmu.log"), s.as_bytes())?;
     }
