@@ -28,8 +28,12 @@
 //! S_peak_RA = 50e3
 //! [heart.solid]
 //! formulation = "P1"                    # or "ANP" (averaged nodal pressure: no volumetric locking)
+//! anp_stabilization = 0.0               # ANP only: share in [0, 1) of each tet's volumetric energy on its own J
 //! unloading = true                      # unload all 3D cavities to the diastatic pressures
 //! unloading_tol = 1e-5                  # m
+//! reference = "run/fourchamber/unloaded_reference.bin"  # optional: the unloaded reference a run
+//!                                       # wrote (raw little-endian f64 x, y, z per node, m), instead
+//!                                       # of unloading again (same mesh and body; relative to the scene)
 //! rho_inf = 0.5                         # generalized-alpha
 //! rayleigh_alpha1 = 500.0               # 1/s (mass-proportional damping)
 //! rayleigh_alpha2 = 0.005               # s (stiffness-proportional damping on K_0; paper 0.005)
@@ -100,8 +104,10 @@ pub struct ActiveTable {
 #[serde(deny_unknown_fields)]
 pub struct BodyTable {
     pub formulation: Option<String>,
+    pub anp_stabilization: Option<f64>,
     pub unloading: Option<bool>,
     pub unloading_tol: Option<f64>,
+    pub reference: Option<String>,
     pub rho_inf: Option<f64>,
     pub rayleigh_alpha1: Option<f64>,
     pub rayleigh_alpha2: Option<f64>,
@@ -125,6 +131,8 @@ pub struct FourChamberSpec {
     pub ep_levels: u32,
     /// P1 (the paper's) or the averaged nodal pressure
     pub formulation: mechanics::Formulation,
+    /// ANP: share of each tet's volumetric energy on its own J (0: plain ANP)
+    pub anp_stabilization: f64,
     /// eq:usyk mu (Pa) and alpha of the myocardium, and its tension-only diagonal terms (f, s, n)
     pub myo_mu: f64,
     pub myo_alpha: f64,
@@ -133,6 +141,9 @@ pub struct FourChamberSpec {
     pub s_peak: [f64; 4],
     pub unloading: bool,
     pub unloading_tol: f64,
+    /// unloaded reference written by an earlier run (`unloaded_reference.bin`), read instead of
+    /// unloading
+    pub reference: Option<PathBuf>,
     pub rho_inf: f64,
     pub alpha1: f64,
     pub alpha2: f64,
@@ -218,6 +229,20 @@ impl FourChamberSpec {
                 );
             }
         };
+        let anp_stabilization = s.anp_stabilization.unwrap_or(0.0);
+        if !(0.0..1.0).contains(&anp_stabilization) {
+            return bad(
+                "solid.anp_stabilization",
+                format!("must be in [0, 1), got {anp_stabilization}"),
+            );
+        }
+        if anp_stabilization != 0.0 && formulation != mechanics::Formulation::AveragedNodalPressure
+        {
+            return bad(
+                "solid.anp_stabilization",
+                "needs formulation = \"ANP\"".to_string(),
+            );
+        }
         let paper = mechanics::laws::Usyk::myocardium();
         let m = t.myocardium.cloned().unwrap_or_default();
         let myo_mu = m.mu.unwrap_or(paper.mu);
@@ -264,6 +289,26 @@ impl FourChamberSpec {
                 s_peak[i] = x;
             }
         }
+        let reference = match s.reference.as_deref() {
+            None => None,
+            Some(r) => {
+                let p = Path::new(r);
+                let p = match base {
+                    Some(b) if p.is_relative() => b.join(p),
+                    _ => p.to_path_buf(),
+                };
+                if !p.exists() {
+                    return bad("solid.reference", format!("{} does not exist", p.display()));
+                }
+                if s.unloading == Some(false) {
+                    return bad(
+                        "solid.reference",
+                        "an unloaded reference needs unloading = true".to_string(),
+                    );
+                }
+                Some(p)
+            }
+        };
         let unloading_tol = s.unloading_tol.unwrap_or(1e-5);
         if !(unloading_tol > 0.0 && unloading_tol <= 1e-3) {
             return bad(
@@ -321,12 +366,14 @@ impl FourChamberSpec {
             conductivity_factor: k,
             ep_levels,
             formulation,
+            anp_stabilization,
             myo_mu,
             myo_alpha,
             tension_only,
             s_peak,
             unloading: s.unloading.unwrap_or(true),
             unloading_tol,
+            reference,
             rho_inf,
             alpha1,
             alpha2,
@@ -400,6 +447,32 @@ fn mech_err(what: &str, e: mechanics::Error) -> BodyError {
     } else {
         BodyError::Fatal(m)
     }
+}
+
+/// The unloaded reference of an earlier run: raw little-endian f64 (x, y, z) per node, in m.
+fn read_reference(f: &Path, n: usize) -> Result<Vec<[f64; 3]>, String> {
+    let e = |m: String| {
+        format!(
+            "four-chamber heart: heart.solid.reference {}: {m}",
+            f.display()
+        )
+    };
+    let b = std::fs::read(f).map_err(|err| e(err.to_string()))?;
+    if b.len() != 24 * n {
+        return Err(e(format!(
+            "{} bytes, the mesh's {n} nodes need {}",
+            b.len(),
+            24 * n
+        )));
+    }
+    let x: Vec<f64> = b
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    if x.iter().any(|v| !v.is_finite() || v.abs() > 10.0) {
+        return Err(e("a coordinate is not finite or beyond 10 m".into()));
+    }
+    Ok(x.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
 fn heart_err(what: &str, e: heart::HeartError) -> String {
@@ -489,6 +562,7 @@ impl FourChamber {
             lesions: act.ablated.iter().any(|&b| b).then(|| act.ablated.clone()),
             contact: spec.contact.then(Default::default),
             formulation: spec.formulation,
+            anp_stabilization: spec.anp_stabilization,
             myocardium: spec.myocardium(),
             active: spec.active(),
             ..Default::default()
@@ -516,7 +590,18 @@ impl FourChamber {
         };
         let p_d = heart::unload::diastatic_pressures(&body);
         let t1 = Instant::now();
-        let unloading = if spec.unloading {
+        let from_file = match &spec.reference {
+            Some(f) => {
+                let nodes = read_reference(f, body.mesh.n_nodes())?;
+                log.push(format!(
+                    "four-chamber heart: unloaded reference read from {}",
+                    f.display()
+                ));
+                Some(nodes)
+            }
+            None => None,
+        };
+        let unloading = if spec.unloading && from_file.is_none() {
             let mut lines = Vec::new();
             let un = heart::unload::unload_with(
                 &control.mesh.nodes,
@@ -541,9 +626,8 @@ impl FourChamber {
         };
         let unloading_s = t1.elapsed().as_secs_f64();
         drop(control);
-        let nodes = unloading
-            .as_ref()
-            .map(|u| u.nodes.clone())
+        let nodes = from_file
+            .or_else(|| unloading.as_ref().map(|u| u.nodes.clone()))
             .unwrap_or_else(|| body.mesh.nodes.clone());
         let mut solid =
             HeartSolid::with_reference(body, nodes).map_err(|e| heart_err("solid", e))?;
@@ -635,6 +719,13 @@ impl FourChamber {
                 s.push('\n');
             }
             std::fs::write(dir.join("unloading.csv"), s).map_err(|err| e("unloading.csv", err))?;
+            let b: Vec<u8> = u
+                .nodes
+                .iter()
+                .flat_map(|x| x.iter().flat_map(|c| c.to_le_bytes()))
+                .collect();
+            std::fs::write(dir.join("unloaded_reference.bin"), b)
+                .map_err(|err| e("unloaded_reference.bin", err))?;
         }
         Ok(())
     }
@@ -758,6 +849,7 @@ impl FourChamber {
 
 #[cfg(test)]
 mod tests {
+    use super::read_reference;
     use crate::scene::{ChamberModel, HeartScene};
     use std::path::Path;
 
@@ -826,6 +918,32 @@ mod tests {
         assert!(d < 1e-12, "references differ by {d:e} m");
     }
 
+    /// The unloaded reference file: written bytes read back bit for bit; a wrong length or a
+    /// non-finite coordinate is refused naming the key.
+    #[test]
+    fn unloaded_reference_round_trip() {
+        let dir = std::env::temp_dir().join(format!("fc-ref-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("unloaded_reference.bin");
+        let nodes: [[f64; 3]; 2] = [[0.1, -0.2, 3e-3], [1.0 / 3.0, 0.0, -7e-5]];
+        let b: Vec<u8> = nodes
+            .iter()
+            .flat_map(|x| x.iter().flat_map(|c| c.to_le_bytes()))
+            .collect();
+        std::fs::write(&f, &b).unwrap();
+        assert_eq!(read_reference(&f, 2).unwrap(), nodes.to_vec());
+        let e = read_reference(&f, 3).unwrap_err();
+        assert!(
+            e.contains("heart.solid.reference") && e.contains("48 bytes"),
+            "{e}"
+        );
+        let mut bad = b.clone();
+        bad[..8].copy_from_slice(&f64::NAN.to_le_bytes());
+        std::fs::write(&f, &bad).unwrap();
+        assert!(read_reference(&f, 2).unwrap_err().contains("not finite"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     /// Bad four-chamber input names the file, the key and the allowed range.
     #[test]
     fn bad_four_chamber_scenes_name_the_key() {
@@ -866,6 +984,24 @@ mod tests {
             (
                 format!("[heart]\n{m}[heart.solid]\nrho_inf = 2\n[heart.LV]\nmodel = \"3d\"\n"),
                 vec!["heart.solid.rho_inf", "[0, 1]"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.solid]\nformulation = \"ANP\"\nanp_stabilization = 1\n[heart.LV]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.solid.anp_stabilization", "[0, 1)"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.solid]\nanp_stabilization = 0.1\n[heart.LV]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.solid.anp_stabilization", "ANP"],
+            ),
+            (
+                format!(
+                    "[heart]\n{m}[heart.solid]\nreference = \"nowhere.bin\"\n[heart.LV]\nmodel = \"3d\"\n"
+                ),
+                vec!["heart.solid.reference", "does not exist"],
             ),
             (
                 format!(

@@ -6,7 +6,7 @@
 //!     cargo run --release -p heart --example init -- [mesh.msh] [OUT.csv] [TOL_M=1e-5] [N=8]
 //!
 //! The body's calibration from the environment (defaults: the paper's): `FC_FORMULATION=ANP`,
-//! `FC_MU` (Pa), `FC_ALPHA`, `FC_TENSION_ONLY=f`; `FC_INFLATE_ONLY=1` only inflates the input
+//! `FC_ANP_THETA` (ANP stabilization), `FC_MU` (Pa), `FC_ALPHA`, `FC_TENSION_ONLY=f`; `FC_INFLATE_ONLY=1` only inflates the input
 //! geometry to the diastatic pressures (the first inflation of the unloading) and reports it.
 
 use heart::{BodyConfig, HeartBody, HeartSolid};
@@ -28,6 +28,9 @@ fn main() {
     if env("FC_FORMULATION").as_deref() == Some("ANP") {
         cfg.formulation = mechanics::Formulation::AveragedNodalPressure;
     }
+    if let Some(t) = env("FC_ANP_THETA") {
+        cfg.anp_stabilization = t.parse().unwrap();
+    }
     if let Some(m) = env("FC_MU") {
         cfg.myocardium.mu = m.parse().unwrap();
     }
@@ -43,6 +46,11 @@ fn main() {
     );
     let body = HeartBody::load(&path, &cfg).unwrap();
     if env("FC_INFLATE_ONLY").is_some() {
+        let s = HeartSolid::new(body.clone()).unwrap();
+        eprintln!(
+            "ANP corners outside their node's patch (tets, corners, nodes): {:?}",
+            s.problem.anp_split_corners()
+        );
         let p = heart::unload::diastatic_pressures(&body);
         let mut s = HeartSolid::new(body).unwrap();
         for steps in [4, 16] {
@@ -57,6 +65,12 @@ fn main() {
                     .map(|v| (v * 1e8).round() / 100.0)
                     .collect::<Vec<_>>()
             );
+            if let Ok(r) = &r {
+                for c in &r.cutbacks {
+                    eprintln!("  cutback {c}");
+                }
+            }
+            worst_tets(&s);
             if r.is_ok() {
                 break;
             }
@@ -109,4 +123,52 @@ fn main() {
     let csv = heart::unload::edpvr_csv(&s.body.chambers, &pts);
     std::fs::write(&out, &csv).unwrap();
     print!("{csv}");
+}
+
+/// The tets with the smallest and largest J = vol(x) / vol(X) of the current state: region, J,
+/// centroid (mm).
+fn worst_tets(s: &HeartSolid) {
+    let m = &s.body.mesh;
+    let u = &s.problem.state().u;
+    let vol = |e: usize, d: bool| {
+        let x: Vec<[f64; 3]> = m.tets[e]
+            .iter()
+            .map(|&a| {
+                let a = a as usize;
+                let p = m.nodes[a];
+                if d {
+                    [p[0] + u[3 * a], p[1] + u[3 * a + 1], p[2] + u[3 * a + 2]]
+                } else {
+                    p
+                }
+            })
+            .collect();
+        let d = |i: usize, k: usize| x[i][k] - x[0][k];
+        (d(1, 1) * d(2, 2) - d(1, 2) * d(2, 1)) * d(3, 0)
+            + (d(1, 2) * d(2, 0) - d(1, 0) * d(2, 2)) * d(3, 1)
+            + (d(1, 0) * d(2, 1) - d(1, 1) * d(2, 0)) * d(3, 2)
+    };
+    let mut j: Vec<(f64, usize)> = (0..m.n_tets())
+        .map(|e| (vol(e, true) / vol(e, false), e))
+        .collect();
+    j.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let show = |(jj, e): (f64, usize)| {
+        let c = m.tets[e].iter().fold([0.0; 3], |c, &a| {
+            let p = m.nodes[a as usize];
+            [c[0] + p[0] / 4e-3, c[1] + p[1] / 4e-3, c[2] + p[2] / 4e-3]
+        });
+        let r = m
+            .region_names
+            .get(&m.regions[e])
+            .cloned()
+            .unwrap_or_default();
+        eprintln!(
+            "  tet {e} {r}: J {jj:.3} at ({:.1}, {:.1}, {:.1}) mm",
+            c[0], c[1], c[2]
+        );
+    };
+    eprintln!("smallest J:");
+    j.iter().take(5).for_each(|&x| show(x));
+    eprintln!("largest J:");
+    j.iter().rev().take(3).for_each(|&x| show(x));
 }

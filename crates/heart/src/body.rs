@@ -117,6 +117,9 @@ pub struct BodyConfig {
     /// epicardium-pericardium contact (None: no contact term)
     pub contact: Option<ContactParams>,
     pub formulation: Formulation,
+    /// ANP only: share theta in [0, 1) of each tet's volumetric energy kept on its own J
+    /// (`MechanicsProblem::set_anp_stabilization`; 0 = plain ANP)
+    pub anp_stabilization: f64,
     pub dynamics: Dynamics,
     pub newton: NewtonOptions,
     /// passive law of the four myocardial regions (default tab:PassiveMech's eq:usyk); the scar
@@ -136,6 +139,7 @@ impl Default for BodyConfig {
             lesions: None,
             contact: Some(ContactParams::default()),
             formulation: Formulation::P1,
+            anp_stabilization: 0.0,
             dynamics: Dynamics::default(),
             newton: NewtonOptions {
                 rtol: 1e-8,
@@ -168,6 +172,8 @@ pub struct HeartBody {
     pub long_axis: [f64; 3],
     /// nodes in no tet (fixed)
     pub unattached: Vec<u32>,
+    /// ANP stabilization theta (0: none; [`BodyConfig::anp_stabilization`])
+    pub anp_stabilization: f64,
 }
 
 fn file_of(p: &Path) -> String {
@@ -603,6 +609,7 @@ impl HeartBody {
             tricuspid_annulus,
             long_axis,
             unattached,
+            anp_stabilization: cfg.anp_stabilization,
         })
     }
 }

@@ -51,6 +51,9 @@ impl HeartSolid {
         let mut mesh = body.mesh.clone();
         mesh.nodes = nodes;
         let mut problem = MechanicsProblem::new(mesh, body.problem.clone())?;
+        if body.anp_stabilization != 0.0 {
+            problem.set_anp_stabilization(body.anp_stabilization)?;
+        }
         if let Some(c) = &body.contact {
             problem.set_extra_term(Arc::new(c.clone()))?;
         }

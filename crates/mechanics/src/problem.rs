@@ -395,7 +395,7 @@ impl MechanicsProblem {
             spring_nodes = area.into_iter().collect();
         }
         let anp = if cfg.formulation == Formulation::AveragedNodalPressure {
-            Some(Self::build_anp(&mesh, &mat, &materials, &geo.volumes)?)
+            Some(Self::build_anp(&mesh, &mat, &materials, &geo.volumes, 0.0)?)
         } else {
             None
         };
@@ -442,8 +442,10 @@ impl MechanicsProblem {
         mat: &[usize],
         materials: &[Material],
         vols: &[f64],
+        theta: f64,
     ) -> Result<Anp, Error> {
         let n = mesh.n_nodes();
+        let w_in = 1.0 - theta;
         // one patch per node and law: materials with equal laws (e.g. the chambers' myocardium)
         // share a patch, different laws (myocardium and valve, apical and basal pericardium) not
         let mut laws: Vec<Law> = Vec::new();
@@ -497,9 +499,11 @@ impl MechanicsProblem {
                     elem_frac[e] += 0.25;
                     continue;
                 }
-                node_vref[a] += vols[e] / 4.0;
-                kap[a] += vols[e] / 4.0 * vl.kappa();
+                node_vref[a] += vols[e] / 4.0 * w_in;
+                kap[a] += vols[e] / 4.0 * w_in * vl.kappa();
                 law[a].get_or_insert(vl);
+                corner[e][k] = w_in;
+                elem_frac[e] += theta / 4.0;
             }
         }
         let node_law = (0..n)
@@ -521,13 +525,40 @@ impl MechanicsProblem {
         })
     }
 
+    /// Stabilized ANP: a fraction `theta` in [0, 1) of every tet's volumetric energy stays on the
+    /// tet's own J (P1), the rest goes to the nodal patches, W_vol = sum_a (1 - theta) V_a
+    /// U(J_a) + sum_e theta V_e U(J_e) (+ the corners outside their node's patch). theta = 0 (the
+    /// default) is plain ANP; theta > 0 gives each tet a volumetric stiffness theta kappa against
+    /// the volume modes that the nodal constraints leave free (one constraint per node, about
+    /// five tets per node), at the price of P1 locking with a bulk modulus theta kappa.
+    pub fn set_anp_stabilization(&mut self, theta: f64) -> Result<(), Error> {
+        if self.anp.is_none() {
+            return Err(Error::Config(
+                "ANP stabilization needs the averaged nodal pressure formulation".into(),
+            ));
+        }
+        if !(0.0..1.0).contains(&theta) {
+            return Err(Error::Config(format!(
+                "ANP stabilization {theta}: must be in [0, 1)"
+            )));
+        }
+        self.anp = Some(Self::build_anp(
+            &self.mesh,
+            &self.mat,
+            &self.materials,
+            &self.vols,
+            theta,
+        )?);
+        Ok(())
+    }
+
     /// Per-material patches of the ANP formulation: (tets with corners outside their node's
     /// patch, such corners, nodes where two or more laws meet); (0, 0, 0) without ANP.
     pub fn anp_split_corners(&self) -> (usize, usize, usize) {
         let Some(anp) = &self.anp else {
             return (0, 0, 0);
         };
-        let tets = anp.elem_frac.iter().filter(|&&f| f > 0.0).count();
+        let tets = anp.corner.iter().filter(|c| c.contains(&0.0)).count();
         let corners = anp
             .corner
             .iter()

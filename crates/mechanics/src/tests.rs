@@ -856,12 +856,21 @@ fn anp_patches_do_not_mix_laws() {
 /// The residual of ANP with per-law patches is the gradient of its energy, written here
 /// independently: W = sum_e V_e W_dev(C_e) + sum_a V_a U_a(v_a / V_a) over each node's patch (the
 /// adjacent tets of the law with the largest volume at the node) + sum of (V_e / 4) U_e(J_e) over
-/// the corners left out; central differences of W against the residual (passive, no pressure),
-/// and the assembled tangent against central differences of the residual (active, pressure).
+/// the corners left out; with the stabilization theta, a share theta of each corner in a patch
+/// stays on the tet's J too. Central differences of W against the residual (passive, no
+/// pressure), and the assembled tangent against central differences of the residual (active,
+/// pressure), for theta 0 and 0.1.
 #[test]
 fn anp_two_law_residual_is_the_energy_gradient_and_tangent_exact() {
+    for theta in [0.0, 0.1] {
+        anp_two_law_energy_and_tangent(theta);
+    }
+}
+
+fn anp_two_law_energy_and_tangent(theta: f64) {
     let (l1, l2) = soft_and_stiff();
     let mut p = two_material_box(Formulation::AveragedNodalPressure, l1, l2);
+    p.set_anp_stabilization(theta).unwrap();
     let mesh = p.mesh.clone();
     let law_of = |e: usize| if mesh.regions[e] == 1 { l1 } else { l2 };
     let frame = {
@@ -905,8 +914,9 @@ fn anp_two_law_residual_is_the_energy_gradient_and_tangent_exact() {
             w += v0 * law.deviatoric_part().energy(&(f.transpose() * f), &frame);
             for &a in &mesh.tets[e] {
                 if node_region[a as usize] == mesh.regions[e] {
-                    vref[a as usize] += v0 / 4.0;
-                    vcur[a as usize] += v / 4.0;
+                    vref[a as usize] += (1.0 - theta) * v0 / 4.0;
+                    vcur[a as usize] += (1.0 - theta) * v / 4.0;
+                    w += theta * v0 / 4.0 * law.volumetric().unwrap().eval(v / v0).0;
                 } else {
                     w += v0 / 4.0 * law.volumetric().unwrap().eval(v / v0).0;
                 }
@@ -935,7 +945,7 @@ fn anp_two_law_residual_is_the_energy_gradient_and_tangent_exact() {
         let fd = (energy(&up) - energy(&um)) / (2.0 * h);
         err = err.max((fd - r[4 * (j / 3) + j % 3]).abs());
     }
-    eprintln!("dW/du: max err {err:e} of {rmax:e}");
+    eprintln!("theta {theta}: dW/du: max err {err:e} of {rmax:e}");
     assert!(err < 1e-5 * rmax, "{err:e} vs {rmax:e}");
     // the tangent (condensed over the nodal pressures) against central differences of R
     p.set_activation_times(vec![0.0; p.mesh.n_tets()]).unwrap();
@@ -967,6 +977,32 @@ fn anp_two_law_residual_is_the_energy_gradient_and_tangent_exact() {
             kerr = kerr.max((fd - dense[(i, j)]).abs());
         }
     }
-    eprintln!("tangent: max err {kerr:e} of {kmax:e}");
+    eprintln!("theta {theta}: tangent: max err {kerr:e} of {kmax:e}");
     assert!(kerr < 1e-5 * kmax, "{kerr:e} vs {kmax:e}");
+}
+
+/// The stabilization is refused outside [0, 1) and without ANP; theta = 0 is plain ANP bit for bit.
+#[test]
+fn anp_stabilization_bounds_and_zero() {
+    let law = Law::Usyk(Usyk::myocardium());
+    let mut p = small_box(Formulation::AveragedNodalPressure, law);
+    assert!(p.set_anp_stabilization(1.0).is_err());
+    assert!(p.set_anp_stabilization(-0.1).is_err());
+    assert!(p.set_anp_stabilization(f64::NAN).is_err());
+    assert!(
+        small_box(Formulation::P1, law)
+            .set_anp_stabilization(0.1)
+            .is_err()
+    );
+    let n = p.n_dofs();
+    let u: Vec<f64> = (0..n).map(|i| 2e-4 * ((i as f64) * 1.3).cos()).collect();
+    let loads = Loads {
+        pressures: vec![2e3],
+        activation: Activation::None,
+    };
+    let before = p.tangent_raw(&u, &loads).unwrap();
+    p.set_anp_stabilization(0.3).unwrap();
+    assert!(p.tangent_raw(&u, &loads).unwrap() != before);
+    p.set_anp_stabilization(0.0).unwrap();
+    assert!(p.tangent_raw(&u, &loads).unwrap() == before);
 }
