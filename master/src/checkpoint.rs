@@ -24,10 +24,14 @@
 //! Why a 3D run resumes to the tolerances and not bitwise: the heart's step solver
 //! (`heart::dynamics::Stepper`, for the 3D LV and the four-chamber body) keeps workspace data
 //! outside its FMU state (the lagged factorization that preconditions its GMRES, the displacement
-//! history of its predictor, du/dp), so even two uninterrupted runs agree only to the Newton and
-//! coupling tolerances; a resumed run starts with a fresh workspace and agrees to the same level
-//! (measured on the 384-tet LV: 2.8e-8 mmHg after the resume, 2.7e-7 mmHg between two
-//! uninterrupted runs; since the exact-Newton option, 1.2e-9 mmHg for both). The heart's own output folder (`lv3d/` VTU series) restarts its frame
+//! history of its predictor, du/dp); a resumed run starts with a fresh workspace, so its Newton
+//! and GMRES iterates differ within their tolerances. Two uninterrupted runs are the same bit for
+//! bit (the 384-tet LV, 2 beats, with 1 and with 2 threads, 2026-12-18), so the difference is the
+//! resume's alone: 4.3e-8 mmHg, 1.3e-9 mL after the resume on the 384-tet LV
+//! (`master/tests/checkpoint.rs`, which now asserts that beat 1, before the resume, is the same
+//! bit for bit; its earlier "beat 1" printout was the maximum over both beats). Bitwise resumes
+//! would need that workspace
+//! in the heart's serialized state. The heart's own output folder (`lv3d/` VTU series) restarts its frame
 //! numbering on a resumed run.
 
 use crate::coupling::Coupler;

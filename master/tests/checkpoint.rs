@@ -363,9 +363,10 @@ fn stop_at_limit_cycle_stops_and_reports_the_beat() {
 }
 
 /// The 3D LV (384-tet variant of the coarse scene, 2 beats): killed after its first beat-end
-/// checkpoint and resumed, it repeats the uninterrupted run to the tolerances (not bitwise: the
-/// modified Newton of the 3D LV restarts with a fresh workspace, `master::checkpoint`), and the
-/// difference is of the size of that between two uninterrupted runs.
+/// checkpoint and resumed, it repeats the uninterrupted run to the tolerances, not bitwise: the
+/// heart's step solver restarts with a fresh workspace (lagged factorization, predictor history;
+/// not part of its FMU state, `master::checkpoint`), while beat 1, computed by both runs without
+/// a resume, is the same bit for bit.
 #[test]
 fn lv3d_kill_and_resume_agrees_to_the_tolerances() {
     let lv = Variant::new(
@@ -400,21 +401,27 @@ fn lv3d_kill_and_resume_agrees_to_the_tolerances() {
     );
     assert_eq!(col(&x, "time"), col(&y, "time"));
     let half = col(&x, "time").iter().position(|&t| t > 1.2).unwrap();
-    let dev = |c: &str, from: usize| {
-        col(&x, c)[from..]
+    let dev = |c: &str, rows: std::ops::Range<usize>| {
+        col(&x, c)[rows.clone()]
             .iter()
-            .zip(&col(&y, c)[from..])
+            .zip(&col(&y, c)[rows])
             .map(|(p, q)| (p - q).abs())
             .fold(0.0, f64::max)
     };
-    // Beat 1 of both runs is computed without a resume: their difference there is that of two
-    // uninterrupted runs. Measured: 2.7e-7 mmHg in beat 1, 2.8e-8 mmHg / 3.9e-9 mL after the
-    // resume (modified Newton); 1.2e-9 mmHg in both beats, 1.6e-10 mL (after the exact-Newton
-    // option of a4f7dd3).
-    let (dp, dv) = (dev("p_LV", half), dev("heart.V_LV", half));
+    let n = col(&x, "time").len();
+    // Beat 1 of both runs is computed without a resume, and two uninterrupted runs are the same
+    // bit for bit (measured with 1 and 2 threads): the difference is the resume's alone, and it is
+    // that of the heart's solver workspace, which is not part of its FMU state (measured: 4.3e-8
+    // mmHg, 1.3e-9 mL in beat 2; the printout before this one gave the maximum over both beats as
+    // beat 1's).
+    let (dp, dv) = (dev("p_LV", half..n), dev("heart.V_LV", half..n));
+    let (dp1, dv1) = (dev("p_LV", 0..half), dev("heart.V_LV", 0..half));
     eprintln!(
-        "3D LV resume vs uninterrupted ({wall:.1} s per 2-beat run): max |dp_LV| {dp:.2e} mmHg, max |dV_LV| {dv:.2e} mL in beat 2; beat 1: {:.2e} mmHg",
-        dev("p_LV", 0)
+        "3D LV resume vs uninterrupted ({wall:.1} s per 2-beat run): max |dp_LV| {dp:.2e} mmHg, max |dV_LV| {dv:.2e} mL in beat 2 (after the resume); beat 1: {dp1:.2e} mmHg, {dv1:.2e} mL"
+    );
+    assert!(
+        dp1 == 0.0 && dv1 == 0.0,
+        "beat 1, before the resume, differs by {dp1:e} mmHg, {dv1:e} mL: two uninterrupted runs are no longer the same bit for bit"
     );
     assert!(dp < 1e-4 && dv < 1e-5, "{dp:e} mmHg, {dv:e} mL");
 }
