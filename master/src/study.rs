@@ -90,8 +90,9 @@ pub struct StudyReport {
     /// fig:strain: the two cases whose fibre strain and stress maps are compared (default:
     /// Control and PVI+AL+BL when the study has them, else the control and the next case)
     pub strain_cases: Option<Vec<String>>,
-    /// fig:strain: the simulated time (s) of the compared frames (the frame of each case's
-    /// heart.pvd nearest to it; default: the latest frame time both cases have)
+    /// fig:strain: the time (s) after the start of each case's last beat (of `run.cycle_length`)
+    /// of the compared frames (the frame of each case's heart.pvd in its last beat nearest to
+    /// it; default: the latest such time both cases have)
     pub strain_time: Option<f64>,
 }
 
@@ -1009,6 +1010,7 @@ fn plan(study: &Study, out: &Path, resume: bool) -> Result<(Vec<usize>, Vec<Stri
     let mut todo = Vec::new();
     let mut skipped = Vec::new();
     for (i, c) in study.cases.iter().enumerate() {
+        wait_for_previous_run(out, c)?;
         match case_state(out, c) {
             CaseState::Done => skipped.push(c.name.clone()),
             CaseState::Failed(st) => {
@@ -1033,6 +1035,53 @@ fn plan(study: &Study, out: &Path, resume: bool) -> Result<(Vec<usize>, Vec<Stri
         }
     }
     Ok((todo, skipped))
+}
+
+/// How long a resumed study waits for a killed study's case to finish (see below).
+const ORPHAN_WAIT: Duration = Duration::from_secs(900);
+
+/// The case's last run, if still alive, is waited for: a study killed while a case runs takes
+/// the case down with SIGTERM (`die_with_parent`), and `cosim run` then finishes its current
+/// communication step and saves its state, which takes up to a step's wall time (tens of
+/// seconds on the four-chamber heart, `master/tests/study_fourchamber.rs`). A resumed study
+/// starting meanwhile would race it. The process is recognised by the pid file and by its
+/// command line naming this case's folder as this study names it (Linux /proc; elsewhere, or
+/// with another spelling of `--out`, no wait).
+fn wait_for_previous_run(out: &Path, c: &CasePlan) -> Result<(), String> {
+    let d = case_dir(out, &c.name);
+    let Some(pid) = std::fs::read_to_string(d.join("pid"))
+        .ok()
+        .and_then(|t| t.trim().parse::<u32>().ok())
+    else {
+        return Ok(());
+    };
+    // the case's arguments name its folder as this study names it (`case_args`)
+    let needle = d.join("").to_string_lossy().into_owned();
+    let ours = || {
+        std::fs::read(format!("/proc/{pid}/cmdline")).is_ok_and(|b| {
+            let s = String::from_utf8_lossy(&b);
+            s.contains("cosim") && s.contains(&needle)
+        })
+    };
+    if pid == std::process::id() || !ours() {
+        return Ok(());
+    }
+    eprintln!(
+        "case {}: its previous run (pid {pid}) is still finishing its step; waiting for it",
+        c.name
+    );
+    let t0 = Instant::now();
+    while ours() {
+        if t0.elapsed() > ORPHAN_WAIT {
+            return Err(format!(
+                "case {}: its previous run (pid {pid}) is still running after {} s; stop it (kill {pid}) and resume",
+                c.name,
+                ORPHAN_WAIT.as_secs()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    Ok(())
 }
 
 fn cores() -> usize {
@@ -2319,17 +2368,46 @@ fn field_figures(study: &Study, out: &Path) -> Result<String, String> {
     if series.iter().any(|s| s.is_empty()) {
         return Ok(md);
     }
+    // Each case's last beat (the master's beat, run.cycle_length, counted from the run's start:
+    // a case started from another begins at that one's beat end): the compared frames are at
+    // the same time in the beat, so that a lesion case started from the Control's limit cycle
+    // is compared at its own last beat, not at the Control's end.
+    let beats: Vec<Option<(f64, f64)>> = pair
+        .iter()
+        .zip(&series)
+        .map(|(c, s)| {
+            let m =
+                crate::results::Meta::read(&case_dir(out, c).join("run").join("meta.toml")).ok()?;
+            let cl = m.cycle_length?;
+            let t_last = s.iter().map(|e| e.0).fold(f64::MIN, f64::max);
+            let n = ((t_last - m.start_time) / cl + 1e-9).floor().max(0.0);
+            Some((m.start_time + n * cl, cl))
+        })
+        .collect();
+    let start_of = |i: usize| beats[i].map_or(0.0, |b| b.0);
+    let phase = |i: usize, t: f64| t - start_of(i);
+    let in_last = |i: usize, t: f64| beats[i].is_none_or(|b| t >= b.0 - 1e-9 * b.1);
     let t_star = study.file.report.strain_time.unwrap_or_else(|| {
-        series
-            .iter()
-            .map(|s| s.iter().map(|e| e.0).fold(f64::MIN, f64::max))
+        (0..pair.len())
+            .map(|i| {
+                series[i]
+                    .iter()
+                    .filter(|e| in_last(i, e.0))
+                    .map(|e| phase(i, e.0))
+                    .fold(f64::MIN, f64::max)
+            })
             .fold(f64::MAX, f64::min)
     });
     let mut frames = Vec::new();
-    for (c, s) in pair.iter().zip(&series) {
+    for (i, (c, s)) in pair.iter().zip(&series).enumerate() {
         let (t, f) = s
             .iter()
-            .min_by(|a, b| (a.0 - t_star).abs().total_cmp(&(b.0 - t_star).abs()))
+            .filter(|e| in_last(i, e.0))
+            .min_by(|a, b| {
+                (phase(i, a.0) - t_star)
+                    .abs()
+                    .total_cmp(&(phase(i, b.0) - t_star).abs())
+            })
             .expect("non-empty");
         let d = fields_dir(out, c);
         let v = read_vtu(&d.join(f))?;
@@ -2339,7 +2417,7 @@ fn field_figures(study: &Study, out: &Path) -> Result<String, String> {
         frames.push((c.clone(), *t, v, n));
     }
     md += &format!(
-        "\n## Fibre strain and stress (fig:strain)\n\n{} vs {} at t = {t_star:.4} s (each case's frame nearest to it: {}). E_ff = f0 . E f0 (Green-Lagrange), S_ff = f0 . S f0 (second Piola-Kirchhoff, passive + active) on the atria in the current configuration; one diverging scale per quantity for both cases, symmetric about 0 and clipped at the 98th percentile of |x| over both. The frames: {}.\n",
+        "\n## Fibre strain and stress (fig:strain)\n\n{} vs {} at t = {t_star:.4} s after the start of each case's last beat (each case's frame nearest to it: {}). E_ff = f0 . E f0 (Green-Lagrange), S_ff = f0 . S f0 (second Piola-Kirchhoff, passive + active) on the atria in the current configuration; one diverging scale per quantity for both cases, symmetric about 0 and clipped at the 98th percentile of |x| over both. The frames: {}.\n",
         pair[0],
         pair[1],
         frames

@@ -418,28 +418,39 @@ fn regression_uses_reported_lesion_statistics() {
     assert!(out.join("correlation.png").metadata().unwrap().len() > 1000);
 }
 
-/// The paper's study file checks (or, until the four-chamber scene exists, names the missing base).
+/// The paper's study files check on the four-chamber scenes (ablation.toml on the default mesh,
+/// ablation-coarse.toml with the same cases and report on the coarse one), and so do the
+/// work-precision and four-chamber smoke studies.
 #[test]
 fn ablation_study_file_checks() {
-    let o = cosim(&["study", "models/studies/ablation.toml", "--check"]);
-    let t = text(&o);
-    if root().join("models/scenes/four-chamber.toml").exists() {
-        assert!(o.status.success(), "{t}");
-        assert!(
-            t.contains("25 case(s)") && t.contains("PVI+AL+BL-scar-mu1-alpha1-aniso"),
-            "{t}"
-        );
-    } else {
-        assert_eq!(o.status.code(), Some(1), "{t}");
-        for n in [
-            "ablation.toml",
-            "key `base`",
-            "four-chamber.toml",
-            "does not exist",
-        ] {
-            assert!(t.contains(n), "{t:?} should contain {n:?}");
+    for (f, n) in [
+        ("ablation.toml", "25 case(s)"),
+        ("ablation-coarse.toml", "25 case(s)"),
+        ("ablation-work-precision.toml", "4 case(s)"),
+        ("ablation-work-precision-coarse.toml", "4 case(s)"),
+        ("smoke-four-chamber-coarse.toml", "2 case(s)"),
+    ] {
+        let o = cosim(&["study", &format!("models/studies/{f}"), "--check"]);
+        let t = text(&o);
+        assert!(o.status.success() && t.contains(n), "{f}: {t}");
+        if f.starts_with("ablation.") || f.starts_with("ablation-coarse") {
+            assert!(t.contains("PVI+AL+BL-scar-mu1-alpha1-aniso"), "{t}");
         }
     }
+    let read = |f: &str| -> toml::Table {
+        toml::from_str(&std::fs::read_to_string(root().join("models/studies").join(f)).unwrap())
+            .unwrap()
+    };
+    let (a, c) = (read("ablation.toml"), read("ablation-coarse.toml"));
+    assert_eq!(a["case"], c["case"], "ablation-coarse.toml's cases differ");
+    assert_eq!(a["report"], c["report"]);
+    assert_eq!(a["common"], c["common"]);
+    assert!(
+        c["base"]
+            .as_str()
+            .unwrap()
+            .ends_with("four-chamber-coarse.toml")
+    );
     // The file itself: tab:LASystole's ten cases (lesion sets spelled as the case names), nine
     // of them in the regression, 9 scar-sensitivity and 6 reduced-conductivity runs.
     let t: toml::Table = toml::from_str(
