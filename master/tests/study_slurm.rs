@@ -2,7 +2,8 @@
 //! (munged, slurmctld, slurmd of the Debian packages `slurm-wlm` and `munge`; tests/run-all.sh
 //! installs them): the two-case smoke study runs as two job arrays (weak-LA starts from the
 //! Control's final state), its summary has the columns and
-//! the numbers of the local run, and a resumed study submits nothing.
+//! the numbers of the local run, and a resumed study submits nothing; then the four-chamber smoke
+//! study (Control and PVI+AL+BL on the coarse mesh, two 2 ms steps each) through the same cluster.
 mod study_common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -233,5 +234,86 @@ fn smoke_study_through_slurm() {
         "{t}"
     );
     assert_eq!(mtimes(&study.join("cases")), before);
+
+    four_chamber_smoke_through_slurm(&dir, &cluster);
     drop(cluster);
+}
+
+/// The four-chamber smoke study (models/studies/smoke-four-chamber-coarse.toml: Control and
+/// PVI+AL+BL from the Control's state, two 2 ms steps each) through the same cluster: two job
+/// arrays, issue 13's summary columns, PVI+AL+BL's own AT and IT, and a resume submits nothing.
+/// (master/tests/study_fourchamber.rs checks the state handover itself, locally.)
+fn four_chamber_smoke_through_slurm(dir: &Path, cluster: &Cluster) {
+    let study = dir.join("fourchamber");
+    let cosim_slurm = |extra: &[&str]| {
+        fmus();
+        let mut a = vec![
+            "study",
+            "models/studies/smoke-four-chamber-coarse.toml",
+            "--out",
+            study.to_str().unwrap(),
+            "--slurm",
+            "--cpus-per-task",
+            "2",
+        ];
+        a.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_cosim"))
+            .args(&a)
+            .current_dir(root())
+            .env("SLURM_CONF", &cluster.conf)
+            .output()
+            .expect("cosim runs")
+    };
+    let t0 = Instant::now();
+    let o = cosim_slurm(&[]);
+    let t = text(&o);
+    eprintln!(
+        "four-chamber smoke study through Slurm: {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(
+        o.status.success(),
+        "{t}\nslurmctld.log, slurmd.log in {}",
+        cluster.dir.display()
+    );
+    assert_eq!(
+        t.matches("submitted 1 case(s) as Slurm job array").count(),
+        2,
+        "{t}"
+    );
+    let done = std::fs::read_to_string(study.join("cases/PVI+AL+BL/done.toml")).unwrap();
+    assert!(
+        done.contains("\"--from\"") && done.contains("host = \"slurm job"),
+        "{done}"
+    );
+    let (header, rows) = summary(&study);
+    assert_eq!(header, master::study::COLUMNS);
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        assert_eq!(r["status"], "ok", "{r:?}");
+        for k in [
+            "LA_EF_pct",
+            "LV_EDV_mL",
+            "LV_p_peak_mmHg",
+            "AT_pct",
+            "IT_pct",
+        ] {
+            assert!(num(r, k).is_finite(), "{} {k}", r["case"]);
+        }
+    }
+    assert_eq!(
+        (num(&rows[0], "AT_pct"), num(&rows[0], "IT_pct")),
+        (0.0, 0.0)
+    );
+    assert!(num(&rows[1], "AT_pct") > 1.0 && num(&rows[1], "IT_pct") > num(&rows[1], "AT_pct"));
+    let before = mtimes(&study.join("cases"));
+    let o = cosim_slurm(&["--resume"]);
+    let t = text(&o);
+    assert!(
+        o.status.success()
+            && !t.contains("submitted")
+            && t.contains("0 case(s) run, 2 already finished"),
+        "{t}"
+    );
+    assert_eq!(mtimes(&study.join("cases")), before);
 }
