@@ -776,6 +776,57 @@ fn start_state(out: &Path, c: &CasePlan) -> Option<PathBuf> {
     (ok && ck.master.complete && ck.master.at_beat_end).then_some(run)
 }
 
+/// Keys of the four-chamber heart's `[heart]` table that do not change its unloaded reference
+/// (the unloading is of the body without lesions, fmu-heart3d/src/fourchamber.rs).
+const NOT_IN_UNLOADING: [&str; 4] = ["lesions", "scar", "atria", "case_activation"];
+const SOLID_NOT_IN_UNLOADING: [&str; 3] = ["vtu_interval", "vtu_start", "reference"];
+
+/// A four-chamber case started from another run (`from`, its `run/` folder) reuses that run's
+/// unloaded reference (`fourchamber/unloaded_reference.bin`, the heart key
+/// `heart.solid.reference`) instead of unloading again, when both scenes unload and differ only
+/// in keys the unloading does not see (lesions, scar, atrial conductivity, output): the same
+/// reference by construction, minutes of each case's initialization saved. The case's scene text
+/// with the key, or None (the case then unloads itself; `inputs.toml` is unchanged either way).
+pub fn shared_reference(case: &str, source: &str, from: &Path) -> Option<String> {
+    let file = from.join("fourchamber").join("unloaded_reference.bin");
+    if !file.is_file() {
+        return None;
+    }
+    let strip = |text: &str| -> Option<toml::Table> {
+        let t: toml::Table = toml::from_str(text).ok()?;
+        let mut h = t.get("heart")?.as_table()?.clone();
+        for k in NOT_IN_UNLOADING {
+            h.remove(k);
+        }
+        let solid = h.get_mut("solid")?.as_table_mut()?;
+        if solid.get("unloading").and_then(|v| v.as_bool()) != Some(true) {
+            return None;
+        }
+        for k in SOLID_NOT_IN_UNLOADING {
+            solid.remove(k);
+        }
+        Some(h)
+    };
+    let (a, b) = (strip(case)?, strip(source)?);
+    if a != b {
+        return None;
+    }
+    let mut t: toml::Table = toml::from_str(case).ok()?;
+    let solid = t
+        .get_mut("heart")?
+        .as_table_mut()?
+        .get_mut("solid")?
+        .as_table_mut()?;
+    if solid.contains_key("reference") {
+        return None;
+    }
+    solid.insert(
+        "reference".into(),
+        toml::Value::String(file.to_string_lossy().into_owned()),
+    );
+    toml::to_string(&t).ok()
+}
+
 /// Write a case's folder (scene and inputs) afresh, removing any earlier partial results (a case
 /// that can continue from its checkpoint keeps them).
 fn prepare_case(out: &Path, c: &CasePlan) -> Result<PathBuf, String> {
@@ -787,8 +838,15 @@ fn prepare_case(out: &Path, c: &CasePlan) -> Result<PathBuf, String> {
         std::fs::remove_dir_all(&d).map_err(|e| format!("{}: {e}", d.display()))?;
     }
     std::fs::create_dir_all(&d).map_err(|e| format!("{}: {e}", d.display()))?;
-    std::fs::write(d.join("scene.toml"), &c.scene_text)
-        .map_err(|e| format!("{}: {e}", d.display()))?;
+    let shared = start_state(out, c).and_then(|from| {
+        let src = std::fs::read_to_string(from.parent()?.join("scene.toml")).ok()?;
+        shared_reference(&c.scene_text, &src, &from)
+    });
+    std::fs::write(
+        d.join("scene.toml"),
+        shared.as_deref().unwrap_or(&c.scene_text),
+    )
+    .map_err(|e| format!("{}: {e}", d.display()))?;
     std::fs::write(d.join("inputs.toml"), inputs_text(c))
         .map_err(|e| format!("{}: {e}", d.display()))?;
     Ok(d)
@@ -2553,6 +2611,45 @@ fn plot_edpvr(study: &Study, out: &Path) -> Result<bool, String> {
 
 #[cfg(test)]
 mod tests {
+    /// A lesion case started from the Control reuses the Control's unloaded reference; not when
+    /// something the unloading sees differs, when a scene does not unload, or without the file.
+    #[test]
+    fn shared_reference_only_for_what_the_unloading_does_not_see() {
+        let dir = std::env::temp_dir().join(format!("cosim-shared-ref-{}", std::process::id()));
+        let run = dir.join("run");
+        let scene = |extra: &str, unloading: bool| {
+            format!(
+                "[run]\nstep = 0.002\n[heart]\nmesh = \"m.msh\"\n{extra}\n[heart.solid]\nunloading = {unloading}\nvtu_interval = 0.0\n"
+            )
+        };
+        let control = scene("lesions = \"Control\"", true);
+        let lesion = scene(
+            "lesions = \"PVI+AL+BL\"\n[heart.scar]\nmu_factor = 1.0\n[heart.atria]\nconductivity_factor = 0.5",
+            true,
+        );
+        assert_eq!(
+            super::shared_reference(&lesion, &control, &run),
+            None,
+            "no file"
+        );
+        std::fs::create_dir_all(run.join("fourchamber")).unwrap();
+        let f = run.join("fourchamber/unloaded_reference.bin");
+        std::fs::write(&f, [0u8; 24]).unwrap();
+        let t = super::shared_reference(&lesion, &control, &run).expect("shared");
+        let t: toml::Table = toml::from_str(&t).unwrap();
+        assert_eq!(
+            t["heart"]["solid"]["reference"].as_str(),
+            Some(f.to_string_lossy().as_ref())
+        );
+        assert_eq!(t["heart"]["lesions"].as_str(), Some("PVI+AL+BL"));
+        assert_eq!(t["run"]["step"].as_float(), Some(0.002));
+        let stiffer = scene("lesions = \"PVI\"\n[heart.myocardium]\nmu = 400.0", true);
+        assert_eq!(super::shared_reference(&stiffer, &control, &run), None);
+        let off = scene("lesions = \"PVI\"", false);
+        assert_eq!(super::shared_reference(&off, &scene("", false), &run), None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     use super::*;
 
     /// x_diff of x = x_ref + 0.1 (max x_ref - min x_ref) sin is 0.1 sin, at x's own times (the
