@@ -128,6 +128,30 @@ impl Pattern {
         Some((self.node_col_start[col as usize] + k * self.block, stride))
     }
 
+    /// Position in the value array of the first entry of node `n`'s columns (`nnz()` for
+    /// `n == n_nodes`): the columns of nodes n0..n1 own the value range
+    /// `node_slot(n0)..node_slot(n1)`.
+    pub fn node_slot(&self, n: usize) -> usize {
+        self.node_col_start.get(n).copied().unwrap_or(self.nnz())
+    }
+
+    /// Node boundaries 0 = n_0 <= n_1 <= ... <= n_parts = n_nodes that split the value array into
+    /// `parts` column ranges of about equal length (for a parallel scatter that gives each thread
+    /// its own range).
+    pub fn node_split(&self, parts: usize) -> Vec<usize> {
+        let nn = self.adj.len();
+        let parts = parts.max(1);
+        let nnz = self.nnz();
+        let mut out = vec![0usize];
+        for p in 1..parts {
+            let target = nnz * p / parts;
+            let n = self.node_col_start.partition_point(|&s| s < target);
+            out.push(n.max(*out.last().unwrap()));
+        }
+        out.push(nn);
+        out
+    }
+
     /// Number of stored entries.
     pub fn nnz(&self) -> usize {
         self.symbolic.row_idx().len()

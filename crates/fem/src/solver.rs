@@ -116,10 +116,16 @@ impl SparseLu {
 /// or quasi-definite (e.g. [K W^T; W -D] saddle systems with K SPD, D > 0). Reads the lower triangle.
 /// Much faster than the general LU on 3D FE patterns; fails cleanly (non-finite or zero pivot) when
 /// the matrix is not factorizable without pivoting.
+///
+/// [`Ldlt::new_single`] makes a single-precision factor, for use as a preconditioner only (each
+/// solve is accurate to about 1e-4..1e-3 relative, see there).
 pub struct Ldlt {
     pattern: SymbolicSparseColMat<usize>,
     symbolic: faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
     values: Vec<f64>,
+    /// the factor in single precision ([`Ldlt::new_single`]), else empty
+    values32: Vec<f32>,
+    single: bool,
     factored: bool,
 }
 
@@ -138,8 +144,28 @@ impl Ldlt {
             pattern: pattern.symbolic.clone(),
             symbolic,
             values,
+            values32: vec![],
+            single: false,
             factored: false,
         })
+    }
+    /// An LDL^T whose numeric factor is stored and applied in single precision (f32), for a
+    /// preconditioner of an iterative solver only (e.g. GMRES on the true f64 matrix): a solve
+    /// with it reads half the bytes of the f64 factor (the solves of a 3D FE factor are memory
+    /// bound: on the 9216-tet ANP LV, 3.0 M factor entries, 1.0 against 3.2-3.5 ms per solve),
+    /// and is accurate to about cond * 6e-8 relative (8.9e-4 measured there), which costs a
+    /// GMRES that is already correcting a stale factorization about one product more
+    /// (`crates/mechanics/examples/step_parts.rs`). The solves are sequential (`Par::Seq`).
+    pub fn new_single(pattern: &Pattern) -> Result<Self, SolverError> {
+        let mut s = Self::new(pattern)?;
+        s.values = vec![];
+        s.values32 = vec![0.0; s.symbolic.len_val()];
+        s.single = true;
+        Ok(s)
+    }
+    /// Whether the factor is kept in single precision ([`Ldlt::new_single`]).
+    pub fn is_single(&self) -> bool {
+        self.single
     }
     /// Stored entries of the factor L (fill included): the factorization's memory and, roughly,
     /// the cost of one solve.
@@ -157,6 +183,33 @@ impl Ldlt {
         }
         self.factored = false;
         let par = faer::get_global_parallelism();
+        if self.single {
+            let v32: Vec<f32> = vals.iter().map(|&v| v as f32).collect();
+            let a = SparseColMatRef::new(self.pattern.as_ref(), v32.as_slice());
+            let mut buf = MemBuffer::try_new(
+                self.symbolic
+                    .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
+            )
+            .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
+            self.symbolic
+                .factorize_numeric_ldlt(
+                    &mut self.values32,
+                    a,
+                    Side::Lower,
+                    Default::default(),
+                    par,
+                    MemStack::new(&mut buf),
+                    Default::default(),
+                )
+                .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
+            if self.values32.iter().any(|v| !v.is_finite()) {
+                return Err(SolverError::Numeric(
+                    "LDL^T without pivoting broke down (single precision)".into(),
+                ));
+            }
+            self.factored = true;
+            return Ok(());
+        }
         let a = SparseColMatRef::new(self.pattern.as_ref(), vals);
         let mut buf = MemBuffer::try_new(
             self.symbolic
@@ -193,9 +246,31 @@ impl Ldlt {
         if !self.factored {
             return Err(SolverError::NotFactored);
         }
-        let par = faer::get_global_parallelism();
         let k = k.max(1);
         let n = rhs.len() / k;
+        if self.single {
+            let mut x: Vec<f32> = rhs.iter().map(|&v| v as f32).collect();
+            let mut buf = MemBuffer::try_new(
+                self.symbolic
+                    .solve_in_place_scratch::<f32>(k, faer::Par::Seq),
+            )
+            .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
+            faer::sparse::linalg::cholesky::LdltRef::new(&self.symbolic, &self.values32)
+                .solve_in_place_with_conj(
+                    faer::Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut x, n, k),
+                    faer::Par::Seq,
+                    MemStack::new(&mut buf),
+                );
+            for (r, v) in rhs.iter_mut().zip(&x) {
+                *r = *v as f64;
+            }
+            if rhs.iter().any(|v| !v.is_finite()) {
+                return Err(SolverError::Numeric("non-finite solution".into()));
+            }
+            return Ok(());
+        }
+        let par = faer::get_global_parallelism();
         let mut buf = MemBuffer::try_new(self.symbolic.solve_in_place_scratch::<f64>(k, par))
             .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
         faer::sparse::linalg::cholesky::LdltRef::new(&self.symbolic, &self.values)
@@ -281,6 +356,8 @@ mod tests {
         let mut chol = Cholesky::new(&p).unwrap();
         let mut lu = SparseLu::new(&p).unwrap();
         let mut ldlt = Ldlt::new(&p).unwrap();
+        let mut ldlt32 = Ldlt::new_single(&p).unwrap();
+        assert!(ldlt32.is_single() && !ldlt.is_single());
         for scale in [1.0, 3.0] {
             let mut k = stiffness(&p, &mesh.tets, &geo, |_| {
                 [[scale, 0.0, 0.0], [0.0, scale, 0.0], [0.0, 0.0, scale]]
@@ -296,6 +373,19 @@ mod tests {
             ldlt.factor(&k).unwrap();
             let mut u3 = rhs.clone();
             ldlt.solve_in_place(&mut u3).unwrap();
+            // the single-precision factor: a solve accurate to single precision (a
+            // preconditioner), two right-hand sides at once as one
+            ldlt32.factor(&k).unwrap();
+            let mut u4 = [rhs.clone(), rhs.clone()].concat();
+            ldlt32.solve_block_in_place(&mut u4, 2).unwrap();
+            let unorm = exact.iter().map(|x| x * x).sum::<f64>().sqrt();
+            for c in 0..2 {
+                let err = (0..p.n_dofs)
+                    .map(|i| (u4[c * p.n_dofs + i] - exact[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(err < 1e-5 * unorm && err > 0.0, "f32 solve error {err}");
+            }
             for i in 0..p.n_dofs {
                 assert!((u1[i] - exact[i]).abs() < 1e-12);
                 assert!((u2[i] - exact[i]).abs() < 1e-12);

@@ -27,8 +27,8 @@
 //! part, as in `MechanicsProblem::newmark_step`. Each Newton direction solves
 //! K_G du = -G by GMRES on the true K_G, preconditioned by the LDL^T of the symmetric part of a
 //! K_G of an earlier iterate, try or step (`fem::solver::Ldlt`: its symbolic factorization is
-//! made once); a new numeric factorization is made only when GMRES needs more than `lag_max`
-//! products. So every step is an exact Newton step (quadratic rate) and the mass-dominated K_G
+//! made once; its numeric factor is kept in single precision, a preconditioner only); a new
+//! numeric factorization is made only when GMRES needs more than `lag_max` products. So every step is an exact Newton step (quadratic rate) and the mass-dominated K_G
 //! is factored a few times per beat rather than per iteration (docs/performance-mechanics.md,
 //! "Warm starts in Newmark steps").
 //!
@@ -100,6 +100,12 @@ pub struct StepOptions {
     /// N x N equal to 1e-11's to 9 digits and the same Newton iterations
     /// (docs/performance-fourchamber.md, "Block dV/dp")
     pub dvdp_rtol: f64,
+    /// keep the preconditioning LDL^T in single precision (`fem::solver::Ldlt::new_single`):
+    /// GMRES still solves the true f64 K_G to its tolerance, so the steps converge to the same
+    /// tolerances; each preconditioner application reads half the bytes (about 3 x faster on the
+    /// default LV mesh) for about one more GMRES product per solve. A single-precision
+    /// factorization that breaks down is retried in double precision, then as the general LU
+    pub single_precision_factor: bool,
 }
 
 impl Default for StepOptions {
@@ -114,6 +120,7 @@ impl Default for StepOptions {
             max_halvings: 8,
             lag_max: 10,
             dvdp_rtol: 1e-8,
+            single_precision_factor: true,
         }
     }
 }
@@ -145,8 +152,10 @@ pub struct Counters {
 /// The factorization a Stepper holds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Held {
-    /// LDL^T of the symmetric part
+    /// LDL^T of the symmetric part (single precision if `single_precision_factor`)
     Ldlt,
+    /// LDL^T of the symmetric part in double precision, after a single-precision one broke down
+    Ldlt64,
     /// general LU
     Lu,
 }
@@ -196,6 +205,8 @@ pub struct Stepper {
     mass: Vec<f64>,
     transpose_slot: Vec<usize>,
     ldlt: Ldlt,
+    /// double-precision LDL^T, made when a single-precision factorization breaks down
+    ldlt64: Option<Ldlt>,
     lu: Option<SparseLu>,
     /// which factorization is held
     held: Option<Held>,
@@ -256,7 +267,12 @@ impl Stepper {
         }
         let mass = prob.mass_matrix().to_vec();
         let pat = prob.pattern();
-        let ldlt = Ldlt::new(pat).map_err(Error::from)?;
+        let ldlt = if opts.single_precision_factor {
+            Ldlt::new_single(pat)
+        } else {
+            Ldlt::new(pat)
+        }
+        .map_err(Error::from)?;
         let transpose_slot = pat.transpose_slots();
         let cavities = surfaces
             .iter()
@@ -279,6 +295,7 @@ impl Stepper {
             mass,
             transpose_slot,
             ldlt,
+            ldlt64: None,
             lu: None,
             held: None,
             cavities,
@@ -584,8 +601,14 @@ impl Stepper {
             .zip(&self.transpose_slot)
             .map(|(v, &t)| 0.5 * (v + kv[t]))
             .collect();
-        if self.ldlt.factor(&sym).is_ok() {
+        let single_ok = self.ldlt.factor(&sym).is_ok();
+        if !single_ok && self.ldlt.is_single() && self.ldlt64.is_none() {
+            self.ldlt64 = Some(Ldlt::new(prob.pattern())?);
+        }
+        if single_ok {
             self.held = Some(Held::Ldlt);
+        } else if self.ldlt.is_single() && self.ldlt64.as_mut().unwrap().factor(&sym).is_ok() {
+            self.held = Some(Held::Ldlt64);
         } else {
             if self.lu.is_none() {
                 self.lu = Some(SparseLu::new(prob.pattern())?);
@@ -602,6 +625,7 @@ impl Stepper {
     fn precondition(&self, v: &mut [f64], k: usize) -> std::result::Result<(), Error> {
         match self.held {
             Some(Held::Ldlt) => self.ldlt.solve_block_in_place(v, k)?,
+            Some(Held::Ldlt64) => self.ldlt64.as_ref().unwrap().solve_block_in_place(v, k)?,
             Some(Held::Lu) => self.lu.as_ref().unwrap().solve_block_in_place(v, k)?,
             None => return Err(Error::Config("no factorization held".into())),
         }
@@ -750,9 +774,10 @@ impl Stepper {
     }
 
     /// Start candidates of a solve: a further try starts from the last try (plus du/dp (p -
-    /// p_last)); a new step from whichever of the extrapolation of the start displacements, the
-    /// constant-acceleration predictor and u_n has the smallest |G| (in a sudden change, such as
-    /// the onset of tension or the first step from a static state, the predictors overshoot).
+    /// p_last)); a new step from whichever of the constant-acceleration predictor, the
+    /// extrapolation of the start displacements and u_n has the smallest |G|, the first of equal
+    /// ones (in a sudden change, such as the onset of tension or the first step from a static
+    /// state, the predictors overshoot).
     fn guesses(&self, from: &State, h: f64, p: &[f64]) -> Vec<Vec<f64>> {
         if let Some(l) = &self.last {
             let mut u = l.u.clone();
@@ -786,7 +811,9 @@ impl Stepper {
             let ex = (0..from.u.len())
                 .map(|d| pts.iter().zip(&w).map(|(p, w)| w * p.1[d]).sum())
                 .collect();
-            return vec![ex, ca, from.u.clone()];
+            // the constant-acceleration predictor first: it has the smallest |G| in most steps
+            // (564 of the 600 steps of a coarse ANP LV beat; the extrapolation in 35, u_n in 1)
+            return vec![ca, ex, from.u.clone()];
         }
         vec![ca, from.u.clone()]
     }
@@ -822,28 +849,58 @@ impl Stepper {
         // followed by a dV/dp request, which needs K_G at its solution)
         let lazy = self.last.is_some();
         let mut cands = self.guesses(from, h, p);
+        // G and K_G of the chosen start when it is the first candidate (see below)
+        let mut first_eval: Option<(Vec<f64>, Vec<f64>)> = None;
         let mut u = if cands.len() == 1 {
             cands.pop().unwrap()
         } else {
-            let mut best: Option<(Vec<f64>, f64)> = None;
-            for g in cands {
-                match self.residual_g(prob, &g, loads).map(|r| norm(&r)) {
-                    Ok(n) if n.is_finite() && best.as_ref().is_none_or(|b| n < b.1) => {
-                        best = Some((g, n))
+            // several candidates only for the first try of a step, which is not lazy: the
+            // first candidate (the one chosen in most steps, see `guesses`) gets G and K_G from
+            // one element pass, which is then the start's evaluation; the others G alone. The
+            // start is the same as choosing among G-only evaluations (the residual of the
+            // tangent pass is bitwise the residual pass's), one G-only pass fewer per step
+            let mut best: Option<(usize, Vec<f64>, f64)> = None;
+            for (i, g) in cands.into_iter().enumerate() {
+                let res = if i == 0 && !lazy {
+                    self.system(prob, &g, loads).map(|(r, k)| {
+                        let n = norm(&r);
+                        first_eval = Some((r, k));
+                        n
+                    })
+                } else {
+                    self.residual_g(prob, &g, loads).map(|r| norm(&r))
+                };
+                match res {
+                    Ok(n) if n.is_finite() && best.as_ref().is_none_or(|b| n < b.2) => {
+                        best = Some((i, g, n))
                     }
                     Ok(_) | Err(Error::Inverted { .. } | Error::NonFinite) => {}
                     Err(e) => return Err(e),
                 }
             }
-            best.map(|b| b.0).unwrap_or_else(|| from.u.clone())
-        };
-        let (mut r, mut kv) = match self.evaluate(prob, &u, loads, lazy, tol) {
-            Ok(x) => x,
-            Err(Error::Inverted { .. } | Error::NonFinite) => {
-                u = from.u.clone();
-                self.evaluate(prob, &u, loads, lazy, tol)?
+            match best {
+                Some((i, g, _)) => {
+                    if i != 0 {
+                        first_eval = None;
+                    }
+                    g
+                }
+                None => {
+                    first_eval = None;
+                    from.u.clone()
+                }
             }
-            Err(e) => return Err(e),
+        };
+        let (mut r, mut kv) = match first_eval.take() {
+            Some((r, k)) => (r, Some(k)),
+            None => match self.evaluate(prob, &u, loads, lazy, tol) {
+                Ok(x) => x,
+                Err(Error::Inverted { .. } | Error::NonFinite) => {
+                    u = from.u.clone();
+                    self.evaluate(prob, &u, loads, lazy, tol)?
+                }
+                Err(e) => return Err(e),
+            },
         };
         let mut rn = norm(&r);
         let mut history = vec![rn];
