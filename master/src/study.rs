@@ -2647,6 +2647,32 @@ mod tests {
         assert_eq!(super::shared_reference(&stiffer, &control, &run), None);
         let off = scene("lesions = \"PVI\"", false);
         assert_eq!(super::shared_reference(&off, &scene("", false), &run), None);
+        // on the real coarse scene: the rewritten text is the same scene (the master's checks
+        // pass, every table equal) plus the key
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../models/scenes/four-chamber-coarse.toml");
+        let control = std::fs::read_to_string(&path).unwrap();
+        let lesion = control.replace("lesions = \"Control\"", "lesions = \"PVI+AL+BL\"");
+        assert_ne!(lesion, control);
+        let t = super::shared_reference(&lesion, &control, &run).expect("shared");
+        crate::scene::LoadedScene::from_str(&t, &path).unwrap();
+        let mut a: toml::Table = toml::from_str(&t).unwrap();
+        let r = a["heart"]["solid"]
+            .as_table()
+            .unwrap()
+            .get("reference")
+            .cloned();
+        assert_eq!(
+            r.as_ref().and_then(|v| v.as_str()),
+            Some(f.to_string_lossy().as_ref())
+        );
+        a.get_mut("heart")
+            .and_then(|h| h.get_mut("solid"))
+            .and_then(|s| s.as_table_mut())
+            .unwrap()
+            .remove("reference");
+        let b: toml::Table = toml::from_str(&lesion).unwrap();
+        assert_eq!(a, b);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
