@@ -213,6 +213,30 @@ impl Pattern {
         }
     }
 
+    /// y = A x from the values of A^T (`vals_t[k] = vals[transpose_slots()[k]]`), row by row
+    /// (column i of the pattern lists the entries of row i of A), the rows in parallel: each y_i
+    /// sums A_ij x_j over increasing j as [`Pattern::mul_vec`] does, so the result is bitwise
+    /// that of `mul_vec(vals, x, y)` whatever the thread count.
+    pub fn mul_vec_rows(&self, vals_t: &[f64], x: &[f64], y: &mut [f64]) {
+        let cp = self.symbolic.col_ptr();
+        let ri = self.symbolic.row_idx();
+        y.par_chunks_mut(256).enumerate().for_each(|(c, yc)| {
+            for (q, yi) in yc.iter_mut().enumerate() {
+                let i = c * 256 + q;
+                let mut s = 0.0;
+                for k in cp[i]..cp[i + 1] {
+                    s += vals_t[k] * x[ri[k]];
+                }
+                *yi = s;
+            }
+        });
+    }
+
+    /// The values of A^T on this pattern from those of A (`transpose_slots`), in parallel.
+    pub fn transpose_values(&self, vals: &[f64], slots: &[usize]) -> Vec<f64> {
+        slots.par_iter().map(|&t| vals[t]).collect()
+    }
+
     /// Y = A X for k columns stored one after the other (column-major n x k): the values are read
     /// once for all columns; each column gets the arithmetic of [`Pattern::mul_vec`].
     pub fn mul_block(&self, vals: &[f64], x: &[f64], y: &mut [f64], k: usize) {
@@ -248,6 +272,39 @@ impl Pattern {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The row-wise parallel product equals mul_vec bitwise (non-symmetric values of very
+    /// different magnitudes, 1 and 3 threads).
+    #[test]
+    fn mul_vec_rows_is_bitwise_mul_vec() {
+        let m =
+            crate::generate::box_mesh([6, 5, 4], [1.0, 1.0, 1.0], crate::generate::HexSplit::Six);
+        let p = Pattern::new(m.n_nodes(), &m.tets, 3);
+        let vals: Vec<f64> = (0..p.nnz())
+            .map(|k| {
+                let x = (k * 7919) % 1000003;
+                (x as f64 / 1000003.0 - 0.3) * 10f64.powi((x % 11) as i32 - 5)
+            })
+            .collect();
+        let x: Vec<f64> = (0..p.n_dofs)
+            .map(|i| ((i * 31) % 17) as f64 - 8.3)
+            .collect();
+        let mut y0 = vec![0.0; p.n_dofs];
+        p.mul_vec(&vals, &x, &mut y0);
+        let ts = p.transpose_slots();
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut y1 = vec![1.0; p.n_dofs];
+            pool.install(|| {
+                let vt = p.transpose_values(&vals, &ts);
+                p.mul_vec_rows(&vt, &x, &mut y1)
+            });
+            assert!(y0.iter().zip(&y1).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
 
     #[test]
     fn slots_point_at_the_right_entries() {

@@ -170,6 +170,8 @@ struct Start {
     r_n: Option<Vec<f64>>,
     /// K_0 on the pattern (alpha2 != 0 only)
     k0: Option<Vec<f64>>,
+    /// K_0 transposed (`Pattern::mul_vec_rows`)
+    k0_t: Option<Vec<f64>>,
 }
 
 struct Last {
@@ -203,6 +205,8 @@ pub struct Stepper {
     /// fixed-dof mask in the displacement layout (3 per node)
     fixed3: Vec<bool>,
     mass: Vec<f64>,
+    /// the mass values transposed (`Pattern::mul_vec_rows`)
+    mass_t: Vec<f64>,
     transpose_slot: Vec<usize>,
     ldlt: Ldlt,
     /// double-precision LDL^T, made when a single-precision factorization breaks down
@@ -274,6 +278,7 @@ impl Stepper {
         }
         .map_err(Error::from)?;
         let transpose_slot = pat.transpose_slots();
+        let mass_t = pat.transpose_values(&mass, &transpose_slot);
         let cavities = surfaces
             .iter()
             .map(|tags| {
@@ -293,6 +298,7 @@ impl Stepper {
             blk,
             fixed3,
             mass,
+            mass_t,
             transpose_slot,
             ldlt,
             ldlt64: None,
@@ -365,16 +371,17 @@ impl Stepper {
         (0..3 * n).map(|i| y[self.blk * (i / 3) + i % 3]).collect()
     }
 
-    /// y = A x for a matrix A on the pattern and x, y in the displacement layout.
-    fn mul3(&self, prob: &MechanicsProblem, a: &[f64], x: &[f64]) -> Vec<f64> {
+    /// y = A x for a matrix A on the pattern, given by its transposed values `a_t`, and x, y in
+    /// the displacement layout (the rows in parallel, bitwise `Pattern::mul_vec` of A).
+    fn mul3(&self, prob: &MechanicsProblem, a_t: &[f64], x: &[f64]) -> Vec<f64> {
         if self.blk == 3 {
             let mut y = vec![0.0; x.len()];
-            prob.pattern().mul_vec(a, x, &mut y);
+            prob.pattern().mul_vec_rows(a_t, x, &mut y);
             return y;
         }
         let xe = self.expand(x);
         let mut y = vec![0.0; xe.len()];
-        prob.pattern().mul_vec(a, &xe, &mut y);
+        prob.pattern().mul_vec_rows(a_t, &xe, &mut y);
         self.compress(&y)
     }
 
@@ -471,6 +478,9 @@ impl Stepper {
             _ => self.history.clear(),
         }
         self.last = None;
+        let k0_t = k0
+            .as_ref()
+            .map(|k| prob.pattern().transpose_values(k, &self.transpose_slot));
         self.start = Some(Start {
             state: from.clone(),
             h,
@@ -480,6 +490,7 @@ impl Stepper {
             vf_off,
             r_n,
             k0,
+            k0_t,
         });
         Ok(())
     }
@@ -504,9 +515,9 @@ impl Stepper {
                     + a1 * ((1.0 - af) * gc * u[i] + st.vf_off[i])
             })
             .collect();
-        let y = self.mul3(prob, &self.mass, &mix);
+        let y = self.mul3(prob, &self.mass_t, &mix);
         r.iter_mut().zip(&y).for_each(|(a, b)| *a += b);
-        if let Some(k0) = &st.k0 {
+        if let Some(k0) = &st.k0_t {
             let vf: Vec<f64> = (0..u.len())
                 .map(|i| (1.0 - af) * gc * u[i] + st.vf_off[i])
                 .collect();
@@ -645,12 +656,20 @@ impl Stepper {
         let t0 = Instant::now();
         let pat = prob.pattern();
         let mut blocks = 0;
+        // K_G x row by row in parallel from the transposed values (bitwise the column-wise
+        // product `Pattern::mul_block`)
+        let kv_t = pat.transpose_values(kv, &self.transpose_slot);
+        let n = pat.n_dofs;
         let out = mechanics::krylov::gmres_block(
             bs,
             tols,
             max,
             max.min(50),
-            |x, y, k| pat.mul_block(kv, x, y, k),
+            |x, y, k| {
+                for c in 0..k {
+                    pat.mul_vec_rows(&kv_t, &x[c * n..(c + 1) * n], &mut y[c * n..(c + 1) * n]);
+                }
+            },
             |v, k| {
                 blocks += 1;
                 self.precondition(v, k)
