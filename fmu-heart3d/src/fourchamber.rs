@@ -862,6 +862,7 @@ mod tests {
     fn four_chamber_scenes_parse() {
         for (f, mesh) in [
             ("four-chamber-coarse.toml", "heart_coarse.msh"),
+            ("four-chamber-coarse-anp.toml", "heart_coarse.msh"),
             ("four-chamber.toml", "heart_default.msh"),
         ] {
             let s = HeartScene::load(&scenes().join(f)).unwrap();
@@ -872,6 +873,15 @@ mod tests {
             assert_eq!((b.scar_mu_factor, b.scar_alpha_factor), (2.0, 5.0));
             assert!(!b.scar_anisotropic && b.unloading && b.contact);
             assert_eq!(b.cycle_length, 1.2);
+            let anp = f.ends_with("-anp.toml");
+            assert_eq!(
+                (b.formulation, b.anp_stabilization),
+                if anp {
+                    (mechanics::Formulation::AveragedNodalPressure, 0.05)
+                } else {
+                    (mechanics::Formulation::P1, 0.0)
+                }
+            );
             assert_eq!(
                 (b.alpha1, b.alpha2),
                 (500.0, 0.005),
