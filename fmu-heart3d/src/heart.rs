@@ -112,14 +112,29 @@ impl std::fmt::Display for StepFailure {
     }
 }
 
-impl From<String> for StepFailure {
-    fn from(message: String) -> Self {
-        // the 3D LV's Newton failures are numerical
-        let recoverable = message.starts_with("3D LV: Newmark");
+impl StepFailure {
+    /// A numerical failure (Newton did not converge): the master may retry a smaller step.
+    pub fn numerical(message: String) -> Self {
         Self {
-            recoverable,
+            recoverable: true,
             message,
         }
+    }
+
+    /// A failure a smaller step cannot mend (bad input, non-finite values, a poisoned solver).
+    pub fn fatal(message: String) -> Self {
+        Self {
+            recoverable: false,
+            message,
+        }
+    }
+}
+
+/// An error given as text is fatal: the numerical ones are typed where they arise
+/// ([`StepFailure::numerical`], [`BodyError::Recoverable`]), never read back from the message.
+impl From<String> for StepFailure {
+    fn from(message: String) -> Self {
+        Self::fatal(message)
     }
 }
 
@@ -238,6 +253,7 @@ impl Heart {
             let mut lv = lv.lock().map_err(|_| "3D LV solver poisoned".to_string())?;
             let r = lv
                 .maybe_write(from)
+                .map_err(StepFailure::fatal)
                 .and_then(|_| lv.step(from, h, p_end[0]));
             match r {
                 Ok(st) => {
@@ -259,7 +275,7 @@ impl Heart {
                     self.state.v[0] = v_lv;
                     self.state.dvdp[0] = dvdp_lv;
                     self.state.lv_dvdp_pending = pending;
-                    return Err(e.into());
+                    return Err(e);
                 }
             }
         }

@@ -38,6 +38,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::heart::StepFailure;
+
 /// Pa per mmHg and mL per m^3 (the workspace's one definition, `fmi2::units`).
 pub use fmi2::units::{ML_PER_M3 as ML, PA_PER_MMHG as MMHG};
 
@@ -715,9 +717,13 @@ impl SolidLv {
     }
 
     /// One step from `from` over h to the end pressure `p` (mmHg); its dV/dp by [`Self::step_dvdp`].
-    pub fn step(&mut self, from: &State, h: f64, p: f64) -> Result<SolidStep, String> {
+    /// A failure of the step's Newton solve is numerical ([`StepFailure::numerical`]: the master
+    /// may retry a smaller step); a non-finite pressure or volume is not.
+    pub fn step(&mut self, from: &State, h: f64, p: f64) -> Result<SolidStep, StepFailure> {
         if !p.is_finite() {
-            return Err(format!("3D LV: pressure {p} mmHg is not finite"));
+            return Err(StepFailure::fatal(format!(
+                "3D LV: pressure {p} mmHg is not finite"
+            )));
         }
         let t0 = Instant::now();
         let t_end = from.t + h;
@@ -733,14 +739,16 @@ impl SolidLv {
         let info = self
             .stepper
             .step(&self.prob, from, h, &loads)
-            .map_err(|e| err_s(&what, e))?;
+            .map_err(|e| StepFailure::numerical(err_s(&what, e)))?;
         let c1 = self.stepper.counters;
         let t1 = Instant::now();
         self.prob.restore_state(&info.state);
         let t2 = Instant::now();
         let volume = self.prob.cavity_volume(0) * ML;
         if !volume.is_finite() {
-            return Err(format!("3D LV: non-finite volume at t = {t_end} s"));
+            return Err(StepFailure::fatal(format!(
+                "3D LV: non-finite volume at t = {t_end} s"
+            )));
         }
         let tm = &mut self.timings;
         tm.steps += 1;
@@ -1243,7 +1251,9 @@ mod tests {
                 let mut st = lv.initial_state(8.0, 0.0)?.state;
                 let mut v = vec![];
                 while st.t < 0.3 {
-                    let s = lv.step(&st, 0.01, 8.0 + 400.0 * (st.t - 0.15).max(0.0))?;
+                    let s = lv
+                        .step(&st, 0.01, 8.0 + 400.0 * (st.t - 0.15).max(0.0))
+                        .map_err(|e| e.message)?;
                     v.push(s.volume);
                     st = s.state;
                 }
@@ -1283,7 +1293,10 @@ mod tests {
             Ok(s) => panic!("1e6 mmHg accepted: V {} mL", s.volume),
             Err(e) => {
                 eprintln!("1e6 mmHg: {e}");
-                assert!(e.starts_with("3D LV"), "{e}");
+                assert!(e.message.starts_with("3D LV"), "{e}");
+                // a Newton failure is typed numerical, so heart3d.fmu answers fmi2Discard and
+                // the master may retry a smaller step
+                assert!(e.recoverable, "{e}");
             }
         }
         let again = lv.step(&st, 0.01, 8.0).unwrap().volume;
