@@ -112,6 +112,38 @@ impl SparseLu {
     }
 }
 
+/// The numeric LDL^T of `a` on the symbolic factor into `out`, in `T`'s precision; a factor
+/// with a non-finite entry is a breakdown (no pivoting), `what` qualifies its message.
+fn numeric_ldlt<T: faer::traits::ComplexField + Copy + Into<f64>>(
+    symbolic: &faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
+    a: SparseColMatRef<'_, usize, T>,
+    out: &mut [T],
+    par: faer::Par,
+    what: &str,
+) -> Result<(), SolverError> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    let mut buf =
+        MemBuffer::try_new(symbolic.factorize_numeric_ldlt_scratch::<T>(par, Default::default()))
+            .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
+    symbolic
+        .factorize_numeric_ldlt(
+            out,
+            a,
+            Side::Lower,
+            Default::default(),
+            par,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
+    if out.iter().any(|&v| !v.into().is_finite()) {
+        return Err(SolverError::Numeric(format!(
+            "LDL^T without pivoting broke down{what}"
+        )));
+    }
+    Ok(())
+}
+
 /// Symmetric LDL^T without pivoting (AMD ordering, supernodal), for symmetric matrices that are SPD
 /// or quasi-definite (e.g. [K W^T; W -D] saddle systems with K SPD, D > 0). Reads the lower triangle.
 /// Much faster than the general LU on 3D FE patterns; fails cleanly (non-finite or zero pivot) when
@@ -173,7 +205,6 @@ impl Ldlt {
         self.symbolic.len_val()
     }
     pub fn factor(&mut self, vals: &[f64]) -> Result<(), SolverError> {
-        use faer::dyn_stack::{MemBuffer, MemStack};
         let nnz = self.pattern.row_idx().len();
         if vals.len() != nnz {
             return Err(SolverError::Length {
@@ -186,51 +217,16 @@ impl Ldlt {
         if self.single {
             let v32: Vec<f32> = vals.iter().map(|&v| v as f32).collect();
             let a = SparseColMatRef::new(self.pattern.as_ref(), v32.as_slice());
-            let mut buf = MemBuffer::try_new(
-                self.symbolic
-                    .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
-            )
-            .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
-            self.symbolic
-                .factorize_numeric_ldlt(
-                    &mut self.values32,
-                    a,
-                    Side::Lower,
-                    Default::default(),
-                    par,
-                    MemStack::new(&mut buf),
-                    Default::default(),
-                )
-                .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
-            if self.values32.iter().any(|v| !v.is_finite()) {
-                return Err(SolverError::Numeric(
-                    "LDL^T without pivoting broke down (single precision)".into(),
-                ));
-            }
-            self.factored = true;
-            return Ok(());
-        }
-        let a = SparseColMatRef::new(self.pattern.as_ref(), vals);
-        let mut buf = MemBuffer::try_new(
-            self.symbolic
-                .factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
-        )
-        .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
-        self.symbolic
-            .factorize_numeric_ldlt(
-                &mut self.values,
+            numeric_ldlt(
+                &self.symbolic,
                 a,
-                Side::Lower,
-                Default::default(),
+                &mut self.values32,
                 par,
-                MemStack::new(&mut buf),
-                Default::default(),
-            )
-            .map_err(|e| SolverError::Numeric(format!("{e:?}")))?;
-        if self.values.iter().any(|v| !v.is_finite()) {
-            return Err(SolverError::Numeric(
-                "LDL^T without pivoting broke down".into(),
-            ));
+                " (single precision)",
+            )?;
+        } else {
+            let a = SparseColMatRef::new(self.pattern.as_ref(), vals);
+            numeric_ldlt(&self.symbolic, a, &mut self.values, par, "")?;
         }
         self.factored = true;
         Ok(())
