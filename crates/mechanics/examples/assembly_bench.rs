@@ -5,73 +5,20 @@
 //! and `tangent_raw` (wall and CPU per call; RAYON_NUM_THREADS picks the threads) and prints
 //! checksums of R and K so that kernels can be compared for identical results.
 use fem::clock::process_cpu_s;
-use mechanics::active::{ActiveForm, ActiveParams};
-use mechanics::laws::{Law, Usyk};
 use mechanics::*;
-use std::collections::BTreeMap;
 use std::time::Instant;
+#[path = "support/lv_bench.rs"]
+mod lv_bench;
+use lv_bench::{LvBench, checksum, lv_bench};
 
 fn main() {
-    let a: Vec<usize> = std::env::args()
-        .skip(1)
-        .map(|s| s.parse().expect("integer"))
-        .collect();
-    let (nt, nu, nv) = if a.len() >= 3 {
-        (a[0], a[1], a[2])
-    } else {
-        (4, 16, 24)
-    };
-    let reps = a.get(3).copied().unwrap_or(20);
-    let e = fem::generate::land_ellipsoid(nt, nu, nv, 60.0, -60.0);
-    let mesh = e.mesh;
-    let endo = mesh.boundary_tag("endo").unwrap();
-    let base = mesh.boundary_tag("base").unwrap();
-    let mut materials = BTreeMap::new();
-    for tag in mesh
-        .regions
-        .iter()
-        .copied()
-        .collect::<std::collections::BTreeSet<_>>()
-    {
-        materials.insert(
-            tag,
-            Material {
-                law: Law::Usyk(Usyk::myocardium()),
-                density: 1082.0,
-                active: Some(ActiveParams::lv()),
-            },
-        );
-    }
-    let cfg = ProblemConfig {
-        formulation: Formulation::P1,
-        materials,
-        bcs: Bcs {
-            dirichlet: vec![(base, [true; 3])],
-            pressure_surfaces: vec![vec![endo]],
-            springs: None,
-        },
-        active_form: ActiveForm::OverLambdaSquared,
-        dynamics: Dynamics::default(),
-        newton: NewtonOptions::default(),
-    };
-    let n_tets = mesh.n_tets();
-    let nodes = mesh.nodes.clone();
-    let mut p = MechanicsProblem::new(mesh, cfg).expect("problem");
-    p.set_activation_times(vec![0.0; n_tets]).unwrap();
-    let u: Vec<f64> = nodes
-        .iter()
-        .flat_map(|x| {
-            [
-                0.03 * x[0] + 0.01 * x[2],
-                -0.02 * x[1] + 0.005 * x[0],
-                0.04 * x[2] + 0.01 * x[1],
-            ]
-        })
-        .collect();
-    let loads = Loads {
-        pressures: vec![1000.0],
-        activation: Activation::Time(0.25),
-    };
+    let LvBench {
+        problem: p,
+        u,
+        loads,
+        n_tets,
+        reps,
+    } = lv_bench(Formulation::P1);
     let mut best = [f64::INFINITY; 2];
     let mut cpu = [0.0; 2];
     let (mut rs, mut ks) = (0.0, 0.0);
@@ -80,20 +27,12 @@ fn main() {
         let r = p.residual(&u, &loads).unwrap();
         best[0] = best[0].min(t.elapsed().as_secs_f64());
         cpu[0] += process_cpu_s() - c;
-        rs = r
-            .iter()
-            .enumerate()
-            .map(|(i, x)| x * (1.0 + (i % 7) as f64))
-            .sum();
+        rs = checksum(&r, 7);
         let (t, c) = (Instant::now(), process_cpu_s());
         let (_, k) = p.tangent_raw(&u, &loads).unwrap();
         best[1] = best[1].min(t.elapsed().as_secs_f64());
         cpu[1] += process_cpu_s() - c;
-        ks = k
-            .iter()
-            .enumerate()
-            .map(|(i, x)| x * (1.0 + (i % 11) as f64))
-            .sum();
+        ks = checksum(&k, 11);
     }
     println!(
         "{n_tets} tets, {} dofs, {reps} reps: residual {:.2} ms wall (min), {:.2} ms CPU (mean); \

@@ -7,11 +7,11 @@
 //! faer's global parallelism and with `Par::Seq`, one product K_G x. Checksums compare kernels.
 use fem::clock::process_cpu_s;
 use fem::solver::Ldlt;
-use mechanics::active::{ActiveForm, ActiveParams};
-use mechanics::laws::{Law, Usyk};
 use mechanics::*;
-use std::collections::BTreeMap;
 use std::time::Instant;
+#[path = "support/lv_bench.rs"]
+mod lv_bench;
+use lv_bench::{LvBench, checksum, lv_bench};
 
 fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
     let mut best = f64::INFINITY;
@@ -31,78 +31,16 @@ fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, f64, T) {
 
 fn main() {
     let stale: f64 = std::env::var("STALE").map_or(0.995, |s| s.parse().unwrap());
-    let a: Vec<usize> = std::env::args()
-        .skip(1)
-        .map(|s| s.parse().expect("integer"))
-        .collect();
-    let (nt, nu, nv) = if a.len() >= 3 {
-        (a[0], a[1], a[2])
-    } else {
-        (4, 16, 24)
-    };
-    let reps = a.get(3).copied().unwrap_or(20);
-    let e = fem::generate::land_ellipsoid(nt, nu, nv, 60.0, -60.0);
-    let mesh = e.mesh;
-    let endo = mesh.boundary_tag("endo").unwrap();
-    let base = mesh.boundary_tag("base").unwrap();
-    let mut materials = BTreeMap::new();
-    for tag in mesh
-        .regions
-        .iter()
-        .copied()
-        .collect::<std::collections::BTreeSet<_>>()
-    {
-        materials.insert(
-            tag,
-            Material {
-                law: Law::Usyk(Usyk::myocardium()),
-                density: 1082.0,
-                active: Some(ActiveParams::lv()),
-            },
-        );
-    }
-    let cfg = ProblemConfig {
-        formulation: Formulation::AveragedNodalPressure,
-        materials,
-        bcs: Bcs {
-            dirichlet: vec![(base, [true; 3])],
-            pressure_surfaces: vec![vec![endo]],
-            springs: None,
-        },
-        active_form: ActiveForm::OverLambdaSquared,
-        dynamics: Dynamics::default(),
-        newton: NewtonOptions::default(),
-    };
-    let n_tets = mesh.n_tets();
-    let nodes = mesh.nodes.clone();
-    let mut p = MechanicsProblem::new(mesh, cfg).expect("problem");
-    p.set_activation_times(vec![0.0; n_tets]).unwrap();
-    let u: Vec<f64> = nodes
-        .iter()
-        .flat_map(|x| {
-            [
-                0.03 * x[0] + 0.01 * x[2],
-                -0.02 * x[1] + 0.005 * x[0],
-                0.04 * x[2] + 0.01 * x[1],
-            ]
-        })
-        .collect();
-    let loads = Loads {
-        pressures: vec![1000.0],
-        activation: Activation::Time(0.25),
-    };
+    let LvBench {
+        problem: mut p,
+        u,
+        loads,
+        n_tets,
+        reps,
+    } = lv_bench(Formulation::AveragedNodalPressure);
     let (rw, rc, r) = time(reps, || p.residual(&u, &loads).unwrap());
     let (kw, kc, (_, k)) = time(reps, || p.tangent_raw(&u, &loads).unwrap());
-    let rs: f64 = r
-        .iter()
-        .enumerate()
-        .map(|(i, x)| x * (1.0 + (i % 7) as f64))
-        .sum();
-    let ks: f64 = k
-        .iter()
-        .enumerate()
-        .map(|(i, x)| x * (1.0 + (i % 11) as f64))
-        .sum();
+    let (rs, ks) = (checksum(&r, 7), checksum(&k, 11));
     // K_G of a generalized-alpha step (rho_inf 0.5: af 1/3, am 0, beta 4/9), h = 2 ms
     let (af, beta, h) = (1.0 / 3.0, 4.0 / 9.0, 2e-3);
     let cm = 1.0 / (beta * h * h) * (1.0 + (1.0 - af) * 500.0 * (5.0 / 6.0) * h);
